@@ -17,8 +17,11 @@ TWO_PI = 2.0 * np.pi
 
 
 def _stack(x, y, z) -> np.ndarray:
-    x, y, z = np.broadcast_arrays(x, y, z)
-    return np.stack([x, y, z], axis=-1).astype(float)
+    """Components (broadcast together) -> array with a trailing axis of 3."""
+    shape = np.broadcast_shapes(np.shape(x), np.shape(y), np.shape(z))
+    out = np.empty(shape + (3,))
+    out[..., 0], out[..., 1], out[..., 2] = x, y, z
+    return out
 
 
 @dataclass(frozen=True)

@@ -19,24 +19,33 @@ from .curves import TWO_PI
 # are 0.1 rad apart, so the Newton refinement below starts inside the basin of the true minimum
 # for every curve in curves.py (their curvature radius is far above 0.1 m times their size).
 N_COARSE_SAMPLES = 64
-NEWTON_ITERATIONS = 6
+NEWTON_ITERATIONS = 5
+NEWTON_ITERATIONS_WARM = 3  # from a nearby guess (the previous horizon step), 3 suffice
 _EPS_DISTANCE_M = 1e-9
 
 
-def closest_parameter(curve, p_m: np.ndarray, t_s: float) -> np.ndarray:
+def closest_parameter(curve, p_m: np.ndarray, t_s: float,
+                      s_guess: np.ndarray | None = None) -> np.ndarray:
     """s*(p, t) = argmin_s |p − C(s, t)| for each point: (n, 3) metres -> (n,) radians.
 
-    A coarse global search over ``N_COARSE_SAMPLES`` values of s, then Newton iterations on
-    f(s) = (C − p)·∂C/∂s = 0, each step clipped to one sample spacing so it cannot jump to
-    another branch. Stateless (no warm start), so it is deterministic and global.
+    Without a guess: a coarse global search over ``N_COARSE_SAMPLES`` values of s, then Newton
+    iterations on f(s) = (C − p)·∂C/∂s = 0, each step clipped to one sample spacing so it cannot
+    jump to another branch. With ``s_guess`` (used along the MPC horizon, where the reference
+    moves v_r·T_s per step) only the Newton iterations run, from the guess. The measured
+    position of every tick is always searched globally, so results never depend on history.
     """
     p = np.atleast_2d(np.asarray(p_m, float))
-    grid = np.linspace(0.0, TWO_PI, N_COARSE_SAMPLES, endpoint=False)
-    pts = curve.position(grid, t_s)  # (K, 3)
-    d2 = ((p[:, None, :] - pts[None, :, :]) ** 2).sum(-1)
-    s = grid[np.argmin(d2, axis=1)]
     spacing = TWO_PI / N_COARSE_SAMPLES
-    for _ in range(NEWTON_ITERATIONS):
+    if s_guess is None:
+        grid = np.linspace(0.0, TWO_PI, N_COARSE_SAMPLES, endpoint=False)
+        pts = curve.position(grid, t_s)  # (K, 3)
+        d2 = ((p[:, None, :] - pts[None, :, :]) ** 2).sum(-1)
+        s = grid[np.argmin(d2, axis=1)]
+        iterations = NEWTON_ITERATIONS
+    else:
+        s = np.asarray(s_guess, float).copy()
+        iterations = NEWTON_ITERATIONS_WARM
+    for _ in range(iterations):
         e = curve.position(s, t_s) - p
         cs = curve.d_ds(s, t_s)
         f = (e * cs).sum(-1)
@@ -58,7 +67,8 @@ class FieldSample:
 
 
 def vector_field(curve, p_m: np.ndarray, t_s: float, v_r_mps: float, k_f_per_m: float,
-                 direction: np.ndarray | float = 1.0) -> FieldSample:
+                 direction: np.ndarray | float = 1.0,
+                 s_guess: np.ndarray | None = None) -> FieldSample:
     """Φ(p, t) for each point (ALGORITHM.md §1).
 
     Parameters
@@ -68,9 +78,10 @@ def vector_field(curve, p_m: np.ndarray, t_s: float, v_r_mps: float, k_f_per_m: 
     v_r_mps : field speed |Φ|, m/s.
     k_f_per_m : convergence gain k_f > 0, 1/m: G = (2/π)·atan(k_f·D).
     direction : +1 travels along increasing s, −1 against it; scalar or (n,).
+    s_guess : optional starting point of the closest-point search (see closest_parameter).
     """
     p = np.atleast_2d(np.asarray(p_m, float))
-    s = closest_parameter(curve, p, t_s)
+    s = closest_parameter(curve, p, t_s, s_guess)
     c = curve.position(s, t_s)
     diff = p - c
     dist = np.linalg.norm(diff, axis=1)
@@ -93,6 +104,7 @@ class HorizonReference:
 
     positions_m: np.ndarray  # (n, N + 1, 3); positions_m[:, 0] is the measured position
     velocities_mps: np.ndarray  # (n, N + 1, 3); Φ at each reference position
+    here: FieldSample  # the field at the measured positions (k = 0)
 
 
 def horizon_reference(curve, p_m: np.ndarray, t_s: float, n_steps: int, dt_s: float,
@@ -102,8 +114,11 @@ def horizon_reference(curve, p_m: np.ndarray, t_s: float, n_steps: int, dt_s: fl
     p = np.atleast_2d(np.asarray(p_m, float)).copy()
     pos = np.empty((p.shape[0], n_steps + 1, 3))
     vel = np.empty_like(pos)
+    here = sample = vector_field(curve, p, t_s, v_r_mps, k_f_per_m, direction)
     for k in range(n_steps + 1):
-        phi = vector_field(curve, p, t_s + k * dt_s, v_r_mps, k_f_per_m, direction).velocity_mps
-        pos[:, k], vel[:, k] = p, phi
-        p = p + phi * dt_s
-    return HorizonReference(pos, vel)
+        if k:
+            sample = vector_field(curve, p, t_s + k * dt_s, v_r_mps, k_f_per_m, direction,
+                                  s_guess=sample.s_star)
+        pos[:, k], vel[:, k] = p, sample.velocity_mps
+        p = p + sample.velocity_mps * dt_s
+    return HorizonReference(pos, vel, here)

@@ -1,0 +1,69 @@
+"""The trajectory log of a run: one row per control tick, saved as ``trajectory.npz``.
+
+Owns the arrays and their names (SI units in the names). Rows are preallocated for the planned
+number of ticks; an interrupted run saves the rows it filled. Saving goes through a temporary
+file and a rename, so a crash while writing never leaves a half-written log.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+
+# name -> (shape after the time axis, dtype); n = number of agents, N = horizon
+_FIELDS = {
+    "t_s": ((), float),
+    "positions_m": (("n", 3), float),
+    "velocities_mps": (("n", 3), float),
+    "commands_mps2": (("n", 3), float),
+    "reference_positions_m": (("n", 3), float),  # p̂(1): the field's next reference position
+    "reference_velocities_mps": (("n", 3), float),  # Φ at the measured position
+    "curve_distance_m": (("n",), float),
+    "s_star_rad": (("n",), float),
+    "solve_time_s": (("n",), float),
+    "slack_mps": (("n",), float),
+    "solver_ok": (("n",), bool),
+    "neighbours": (("n",), int),
+}
+
+
+class TrajectoryLog:
+    """Preallocated per-tick arrays; :meth:`record` fills one row."""
+
+    def __init__(self, n_ticks: int, n_agents: int, extra: dict | None = None):
+        self.n_rows = 0
+        self.arrays_ = {}
+        spec = dict(_FIELDS)
+        spec.update(extra or {})
+        for name, (shape, dtype) in spec.items():
+            dims = tuple(n_agents if s == "n" else s for s in shape)
+            fill = 0 if dtype in (int, bool) else np.nan
+            self.arrays_[name] = np.full((n_ticks, *dims), fill, dtype=dtype)
+
+    def record(self, **row) -> None:
+        k = self.n_rows
+        for name, value in row.items():
+            self.arrays_[name][k] = value
+        self.n_rows += 1
+
+    def arrays(self) -> dict:
+        """The filled rows of every array (views)."""
+        return {k: v[:self.n_rows] for k, v in self.arrays_.items()}
+
+    def save(self, path: Path, meta: dict | None = None) -> Path:
+        path = Path(path)
+        tmp = path.with_name(path.name + ".tmp.npz")
+        data = self.arrays()
+        for k, v in (meta or {}).items():
+            data["meta_" + k] = np.asarray(v)
+        np.savez_compressed(tmp, **data)
+        os.replace(tmp, path)
+        return path
+
+
+def load(path: Path) -> dict:
+    """A saved log as a dict of arrays."""
+    with np.load(path, allow_pickle=False) as f:
+        return {k: f[k] for k in f.files}

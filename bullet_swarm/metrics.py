@@ -1,0 +1,91 @@
+"""The one definition of every metric a run reports.
+
+Inputs are plain arrays from the trajectory log (times, positions, curve distances, solver
+statistics); outputs are numbers (SI units) for ``summary.json``. Nothing here runs a simulation.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .mpc import SLACK_ACTIVE_MPS
+
+# Path-following statistics start, per agent, when it first comes this close to the curve
+# (its initial convergence), or at CONVERGENCE_CAP_S if it has not converged by then, so an
+# agent that never converges is still counted.
+CONVERGED_M = 0.02
+CONVERGENCE_CAP_S = 15.0
+
+
+def pair_distances(positions_m: np.ndarray):
+    """Horizontal and 3D distances of every pair at every time.
+
+    positions_m (T, n, 3) -> (horizontal (T, P), full (T, P), pairs (P, 2)), P = n(n−1)/2.
+    """
+    n = positions_m.shape[1]
+    i, j = np.triu_indices(n, k=1)
+    diff = positions_m[:, i, :] - positions_m[:, j, :]
+    return (np.linalg.norm(diff[..., :2], axis=-1), np.linalg.norm(diff, axis=-1),
+            np.column_stack([i, j]))
+
+
+def min_horizontal_distance_series(positions_m: np.ndarray) -> np.ndarray:
+    """Minimum horizontal distance over all pairs at each time, (T,) m (inf for one agent)."""
+    h, _, _ = pair_distances(positions_m)
+    return h.min(axis=1) if h.shape[1] else np.full(positions_m.shape[0], np.inf)
+
+
+def overlap_mask(positions_m: np.ndarray, footprint_radius_m: float) -> np.ndarray:
+    """(T, P) True where a pair's horizontal distance is below the sum of footprint radii,
+    i.e. one drone's rotor discs are (partly) above the other's: vertical overlap."""
+    h, _, _ = pair_distances(positions_m)
+    return h < 2.0 * footprint_radius_m
+
+
+def path_following(t_s: np.ndarray, curve_distance_m: np.ndarray) -> dict:
+    """Distance to the curve after each agent's initial convergence: mean, p95, max (m)."""
+    samples = []
+    for a in range(curve_distance_m.shape[1]):
+        d = curve_distance_m[:, a]
+        hit = np.nonzero(d < CONVERGED_M)[0]
+        t_conv = min(t_s[hit[0]] if len(hit) else np.inf, CONVERGENCE_CAP_S)
+        samples.append(d[t_s >= t_conv])
+    s = np.concatenate(samples) if samples else np.zeros(0)
+    if s.size == 0:
+        return {"path_error_mean_m": None, "path_error_p95_m": None, "path_error_max_m": None}
+    return {"path_error_mean_m": float(s.mean()), "path_error_p95_m": float(np.percentile(s, 95)),
+            "path_error_max_m": float(s.max())}
+
+
+def summarise(log: dict, footprint_radius_m: float, dt_s: float) -> dict:
+    """All metrics of a run from its log (see ``log.TrajectoryLog.arrays`` for the keys)."""
+    pos = log["positions_m"]
+    t = log["t_s"]
+    out: dict = {"duration_s": float(t[-1] + dt_s) if len(t) else 0.0,
+                 "ticks": int(len(t)), "agents": int(pos.shape[1])}
+    if pos.shape[1] > 1 and len(t):
+        h, full, pairs = pair_distances(pos)
+        k = np.unravel_index(np.argmin(h), h.shape)
+        overlap = h < 2.0 * footprint_radius_m
+        vertical_gap = np.abs(pos[:, pairs[:, 0], 2] - pos[:, pairs[:, 1], 2])
+        out.update({
+            "min_distance_3d_m": float(full.min()),
+            "min_horizontal_distance_m": float(h.min()),
+            "min_horizontal_distance_at_s": float(t[k[0]]),
+            "min_horizontal_distance_pair": [int(x) for x in pairs[k[1]]],
+            "overlap_threshold_m": 2.0 * footprint_radius_m,
+            "vertical_overlap_time_s": float(overlap.any(axis=1).sum() * dt_s),
+            "vertical_overlap_pair_time_s": float(overlap.sum() * dt_s),
+            "max_vertical_gap_in_overlap_m": float(vertical_gap[overlap].max())
+            if overlap.any() else None,
+        })
+    out.update(path_following(t, log["curve_distance_m"]))
+    st = log["solve_time_s"][np.isfinite(log["solve_time_s"])]
+    out.update({
+        "solve_time_median_s": float(np.median(st)) if st.size else None,
+        "solve_time_p99_s": float(np.percentile(st, 99)) if st.size else None,
+        "solve_time_max_s": float(st.max()) if st.size else None,
+        "slack_activations": int((log["slack_mps"] > SLACK_ACTIVE_MPS).sum()),
+        "solver_failures": int((~log["solver_ok"]).sum()),
+    })
+    return out

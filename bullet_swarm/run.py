@@ -1,0 +1,110 @@
+"""Command line: ``python -m bullet_swarm.run SCENARIO [overrides]``.
+
+Owns what a run leaves behind: one new folder per run (never overwriting an earlier one) with
+``scenario.json`` (the scenario as run, overrides applied), ``trajectory.npz``, ``summary.json``,
+the video and the plots; the summary table printed at the end; and the exit codes: 0 done,
+2 bad scenario or arguments (one message, no traceback), 130 interrupted by Ctrl-C (outputs of
+the ticks done are still written).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+from . import scenario as scenario_mod
+from .scenario import ScenarioError
+
+REPO_DIR = Path(__file__).resolve().parent.parent
+DEFAULT_OUT_ROOT = REPO_DIR / "videos"
+DEFAULT_SCENARIO = "paper_motion_8"
+EXIT_BAD_INPUT, EXIT_INTERRUPTED = 2, 130
+
+
+def parse_args(argv=None) -> argparse.Namespace:
+    ap = argparse.ArgumentParser(
+        prog="python -m bullet_swarm.run",
+        description="Run a swarm scenario: scenarios/NAME.toml or a path to a .toml file.")
+    ap.add_argument("scenario", nargs="?", default=DEFAULT_SCENARIO,
+                    help=f"scenario name or path (default: {DEFAULT_SCENARIO})")
+    ap.add_argument("--duration", type=float, help="simulated duration, s")
+    ap.add_argument("--avoidance", choices=scenario_mod.AVOIDANCE_METHODS)
+    ap.add_argument("--seed", type=int)
+    ap.add_argument("--solver", choices=scenario_mod.SOLVERS)
+    ap.add_argument("--model", choices=scenario_mod.MODELS)
+    ap.add_argument("--out", type=Path, help="run folder (default: videos/<scenario>-seed<seed>-"
+                    "<time>); an existing non-empty folder is never overwritten: a suffix is added")
+    ap.add_argument("--no-video", action="store_true", help="do not render a video")
+    ap.add_argument("--quiet", action="store_true", help="no progress bar or summary table")
+    return ap.parse_args(argv)
+
+
+def new_run_dir(requested: Path | None, sc) -> Path:
+    """A fresh folder for this run; suffixes -2, -3, ... instead of overwriting."""
+    base = requested or DEFAULT_OUT_ROOT / (
+        f"{sc.name}-{sc.avoidance.method}-seed{sc.seed}-{time.strftime('%Y%m%d-%H%M%S')}")
+    cand, k = base, 2
+    while cand.exists() and any(cand.iterdir()):
+        cand, k = base.with_name(f"{base.name}-{k}"), k + 1
+    cand.mkdir(parents=True, exist_ok=True)
+    return cand
+
+
+def _fmt(v, unit=""):
+    if v is None:
+        return "-"
+    if isinstance(v, float):
+        return f"{v:.4g}{unit}"
+    return f"{v}{unit}"
+
+
+def summary_table(summary: dict) -> str:
+    rows = [
+        ("simulated time", _fmt(summary.get("duration_s"), " s")),
+        ("wall time", _fmt(summary.get("wall_time_s"), " s")),
+        ("real-time factor", _fmt(summary.get("real_time_factor"), "x")),
+        ("min horizontal distance", _fmt(summary.get("min_horizontal_distance_m"), " m")),
+        ("min 3D distance", _fmt(summary.get("min_distance_3d_m"), " m")),
+        ("vertical-overlap time", _fmt(summary.get("vertical_overlap_time_s"), " s")),
+        ("path error mean / p95 / max",
+         " / ".join(_fmt(summary.get(k), " m") for k in
+                    ("path_error_mean_m", "path_error_p95_m", "path_error_max_m"))),
+        ("MPC solve median / p99",
+         " / ".join(_fmt(None if summary.get(k) is None else summary[k] * 1e3, " ms")
+                    for k in ("solve_time_median_s", "solve_time_p99_s"))),
+        ("slack activations", _fmt(summary.get("slack_activations"))),
+        ("solver failures", _fmt(summary.get("solver_failures"))),
+        ("contacts", _fmt(summary.get("contacts"))),
+    ]
+    w = max(len(r[0]) for r in rows)
+    return "\n".join(f"  {k:<{w}}  {v}" for k, v in rows)
+
+
+def main(argv=None) -> int:
+    args = parse_args(argv)
+    try:
+        sc = scenario_mod.load(args.scenario)
+        sc = scenario_mod.with_overrides(sc, **{
+            "duration_s": args.duration, "avoidance.method": args.avoidance,
+            "seed": args.seed, "mpc.solver": args.solver, "model": args.model,
+            "video.enabled": False if args.no_video else None})
+    except ScenarioError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    from .outputs import run_and_save  # heavy imports only once the input is known good
+
+    out_dir = new_run_dir(args.out, sc)
+    result = run_and_save(sc, out_dir, progress=not args.quiet)
+    if not args.quiet:
+        state = "interrupted" if result.interrupted else "done"
+        print(f"\n{sc.name} ({sc.avoidance.method}, {sc.model}, seed {sc.seed}): {state}")
+        print(summary_table(result.summary))
+        print(f"  outputs in {out_dir}")
+    return EXIT_INTERRUPTED if result.interrupted else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,147 @@
+"""The control loop of a swarm run: the method, tick by tick.
+
+Every control period T_s, for every agent: measured state -> field reference over the horizon
+-> ORCA rows from its neighbours -> its own MPC -> acceleration command; then the model (point
+mass or quadrotor) advances the world by T_s and the tick is logged. This module composes the
+pieces; each of them lives in its own module and knows nothing of the others.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Callable, Protocol
+
+import numpy as np
+
+from . import metrics
+from .avoidance import AvoidanceParams, agent_rows, select_neighbours
+from .field import horizon_reference
+from .log import TrajectoryLog
+from .mpc import AgentMPC, MPCParams
+from .pointmass import PointMassFleet
+from .scenario import Scenario
+from .world import World, agent_colors
+
+
+class Fleet(Protocol):
+    """What the loop needs of a model (point mass or quadrotor)."""
+
+    body_ids: list[int]
+
+    def state(self) -> tuple[np.ndarray, np.ndarray]: ...
+    def step(self, accel_cmd_mps2: np.ndarray, duration_s: float) -> None: ...
+    def contacts(self) -> list[tuple[int, int]]: ...
+
+
+@dataclass
+class TickInfo:
+    """What observers (video, progress) see after each tick."""
+
+    t_s: float
+    positions_m: np.ndarray
+    velocities_mps: np.ndarray
+    min_horizontal_distance_m: float
+
+
+@dataclass
+class SimResult:
+    scenario: Scenario
+    log: dict
+    summary: dict
+    interrupted: bool
+    wall_time_s: float
+    contacts: list = field(default_factory=list)
+
+
+def mpc_params(sc: Scenario) -> MPCParams:
+    m = sc.mpc
+    return MPCParams(dt_s=m.T_s, horizon=m.N, q_diag=tuple(m.Q), r_diag=tuple(m.R),
+                     dr_diag=tuple(m.dR), u_max_mps2=m.u_max_mps2, v_max_mps=m.v_max_mps,
+                     max_rows=sc.avoidance.max_neighbours,
+                     orca_dims=AvoidanceParams(method=sc.avoidance.method).dims,
+                     slack_l1=m.slack_l1, slack_l2=m.slack_l2, solver=m.solver)
+
+
+def avoidance_params(sc: Scenario) -> AvoidanceParams:
+    a = sc.avoidance
+    return AvoidanceParams(method=a.method, tau_s=a.tau_s,
+                           neighbour_radius_m=a.neighbour_radius_m,
+                           max_neighbours=a.max_neighbours, radius_m=sc.agents.radius_m)
+
+
+def make_fleet(sc: Scenario, world: World, colors: np.ndarray) -> Fleet:
+    start = sc.start_positions()
+    if sc.model == "point-mass":
+        return PointMassFleet(world, start, colors, sc.agents.footprint_radius_m)
+    raise NotImplementedError(f"model {sc.model!r} is not available yet")
+
+
+def simulate(sc: Scenario, *, progress: bool = True,
+             observers: tuple[Callable[[TickInfo], None], ...] = ()) -> SimResult:
+    """Run the scenario for its duration. Ctrl-C stops it cleanly: the ticks done are kept."""
+    curve = sc.make_curve()
+    n, dt = sc.agents.count, sc.mpc.T_s
+    n_ticks = int(round(sc.duration_s / dt))
+    direction = sc.directions()
+    av = avoidance_params(sc)
+    controllers = [AgentMPC(mpc_params(sc)) for _ in range(n)]
+    u_prev = np.zeros((n, 3))
+    log = TrajectoryLog(n_ticks, n)
+    contacts: list = []
+    interrupted = False
+    bar = None
+    if progress:
+        from tqdm import tqdm
+        bar = tqdm(total=n_ticks, unit="tick", desc=sc.name, dynamic_ncols=True, leave=True)
+    wall0 = time.perf_counter()
+    with World() as world:
+        fleet = make_fleet(sc, world, agent_colors(n))
+        try:
+            for tick in range(n_ticks):
+                t = tick * dt
+                p, v = fleet.state()
+                ref = horizon_reference(curve, p, t, sc.mpc.N, dt, sc.field.v_r_mps,
+                                        sc.field.k_f_per_m, direction)
+                here = ref.here
+                nbrs = select_neighbours(p, av)
+                u = np.zeros((n, 3))
+                solve_t, slack, ok = np.zeros(n), np.zeros(n), np.ones(n, bool)
+                for i in range(n):
+                    normals, offsets = agent_rows(i, p, v, nbrs[i], av, sc.mpc.N, dt)
+                    x_ref = np.concatenate([ref.positions_m[i, 1:], ref.velocities_mps[i, 1:]],
+                                           axis=1)
+                    res = controllers[i].solve(np.concatenate([p[i], v[i]]), x_ref, normals,
+                                               offsets, u_prev[i])
+                    u[i], solve_t[i], slack[i], ok[i] = (res.u_mps2, res.solve_time_s,
+                                                         res.slack_max_mps, res.success)
+                fleet.step(u, dt)
+                u_prev = u
+                log.record(t_s=t, positions_m=p, velocities_mps=v, commands_mps2=u,
+                           reference_positions_m=ref.positions_m[:, 1],
+                           reference_velocities_mps=here.velocity_mps,
+                           curve_distance_m=here.distance_m, s_star_rad=here.s_star,
+                           solve_time_s=solve_t, slack_mps=slack, solver_ok=ok,
+                           neighbours=[len(x) for x in nbrs])
+                for pair in fleet.contacts():
+                    contacts.append((t, *pair))
+                if observers:
+                    info = TickInfo(t + dt, *fleet.state(), float(
+                        metrics.min_horizontal_distance_series(fleet.state()[0][None])[0]))
+                    for obs in observers:
+                        obs(info)
+                if bar is not None:
+                    bar.update(1)
+        except KeyboardInterrupt:
+            interrupted = True
+        finally:
+            if bar is not None:
+                bar.close()
+    arrays = log.arrays()
+    summary = metrics.summarise(arrays, sc.agents.footprint_radius_m, dt)
+    summary["interrupted"] = interrupted
+    summary["contacts"] = len(contacts)
+    wall = time.perf_counter() - wall0
+    summary["wall_time_s"] = wall
+    summary["real_time_factor"] = summary["duration_s"] / wall if wall > 0 else None
+    return SimResult(sc, arrays, summary, interrupted, wall, contacts)
