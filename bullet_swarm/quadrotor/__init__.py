@@ -1,0 +1,13 @@
+"""Rigid-body quadrotor model: Crazyflie 2.1 constants, rotors, inner loop and the fleet.
+
+``params`` holds the drone's constants (matched by ``assets/crazyflie21.urdf``), ``rotors`` the
+rotor and motor model, ``control`` the acceleration-to-rotor-speed inner loop, and ``fleet`` the
+PyBullet bodies and the physics-step loop behind the same interface as the point-mass model.
+"""
+
+from bullet_swarm.quadrotor.control import ControllerGains, GeometricController, Mixer
+from bullet_swarm.quadrotor.fleet import QuadrotorFleet
+from bullet_swarm.quadrotor.params import URDF_PATH, CrazyflieParams
+
+__all__ = ["ControllerGains", "CrazyflieParams", "GeometricController", "Mixer",
+           "QuadrotorFleet", "URDF_PATH"]

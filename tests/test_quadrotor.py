@@ -1,0 +1,257 @@
+"""Rigid-body quadrotor model: asset/params agreement, hover, step and tilt responses,
+saturation, the mixer's priorities, hooks and contacts."""
+
+from __future__ import annotations
+
+import math
+import xml.etree.ElementTree as ET
+
+import numpy as np
+import pybullet as p
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from bullet_swarm.quadrotor import (URDF_PATH, ControllerGains, CrazyflieParams, Mixer,
+                                    QuadrotorFleet)
+from bullet_swarm.quadrotor.control import quat_to_rotmat, tilt_rad
+from bullet_swarm.world import World, agent_colors
+
+PARAMS = CrazyflieParams()
+GAINS = ControllerGains()
+DT_S = 1.0 / 240.0
+
+
+@pytest.fixture
+def world():
+    with World(physics_hz=240.0) as w:
+        yield w
+
+
+def make_fleet(world: World, positions) -> QuadrotorFleet:
+    positions = np.asarray(positions, dtype=float)
+    return QuadrotorFleet(world, positions, agent_colors(len(positions)))
+
+
+def yaw_rad(quats: np.ndarray) -> np.ndarray:
+    rot = quat_to_rotmat(quats)
+    return np.arctan2(rot[:, 1, 0], rot[:, 0, 0])
+
+
+# ----- the asset and the constants -----
+
+def test_urdf_file_and_pybullet_agree_with_params(world):
+    inertial = ET.parse(URDF_PATH).getroot().find("link/inertial")
+    assert float(inertial.find("mass").get("value")) == PARAMS.mass_kg
+    inertia = inertial.find("inertia")
+    assert [float(inertia.get(k)) for k in ("ixx", "iyy", "izz")] == list(PARAMS.inertia_kgm2)
+    assert all(float(inertia.get(k)) == 0.0 for k in ("ixy", "ixz", "iyz"))
+
+    fleet = make_fleet(world, [[0, 0, 1]])
+    bid = fleet.body_ids[0]
+    assert p.getNumJoints(bid, physicsClientId=world.client) == 0   # one link: nothing hidden
+    info = p.getDynamicsInfo(bid, -1, physicsClientId=world.client)
+    assert info[0] == pytest.approx(PARAMS.mass_kg, rel=1e-12)
+    np.testing.assert_allclose(info[2], PARAMS.inertia_kgm2, rtol=1e-12)
+    np.testing.assert_allclose(info[3], 0.0, atol=1e-12)      # centre of mass at the link origin
+    assert info[6] == 0.0 and info[7] == 0.0                   # no rolling/spinning friction
+
+    shapes = p.getCollisionShapeData(bid, -1, physicsClientId=world.client)
+    discs = [s for s in shapes if s[2] == p.GEOM_CYLINDER]
+    assert len(discs) == 4
+    np.testing.assert_allclose([s[5] for s in discs], PARAMS.rotor_positions_m, atol=1e-7)
+    np.testing.assert_allclose([s[3][1] for s in discs], PARAMS.prop_radius_m, rtol=1e-12)
+    tip = max(np.linalg.norm(s[5][:2]) + s[3][1] for s in discs)
+    assert tip == pytest.approx(PARAMS.footprint_radius_m, abs=1e-7)
+
+
+def test_derived_rotor_figures():
+    assert PARAMS.max_thrust_N == pytest.approx(0.596, abs=0.001)
+    assert PARAMS.hover_rpm < PARAMS.rotor_max_rpm
+    assert 4 * PARAMS.rotor_max_thrust_N == pytest.approx(PARAMS.max_thrust_N)
+
+
+# ----- flight -----
+
+def test_hover_holds_position_and_thrust_equals_weight(world):
+    """Outer PD at the MPC's 50 ms period; drone 1 starts rolled by 2° and must recover."""
+    fleet = make_fleet(world, [[0, 0, 1.0], [1.0, 0, 1.2]])
+    p.resetBasePositionAndOrientation(fleet.body_ids[1], [1.0, 0, 1.2],
+                                      p.getQuaternionFromEuler([math.radians(2.0), 0, 0]),
+                                      physicsClientId=world.client)
+    start, _ = fleet.state()
+    worst_m = np.zeros(2)
+    for _ in range(200):                                        # 10 s
+        pos, vel = fleet.state()
+        fleet.step(6.0 * (start - pos) - 4.0 * vel, 0.05)
+        worst_m = np.maximum(worst_m, np.linalg.norm(fleet.state()[0] - start, axis=1))
+    assert np.all(worst_m < 0.01), worst_m
+    np.testing.assert_allclose(fleet.rotor_thrusts_N().sum(axis=1), PARAMS.weight_N, rtol=0.01)
+    assert np.all(tilt_rad(quat_to_rotmat(fleet.attitude_quat())) < math.radians(0.1))
+
+
+@pytest.mark.parametrize("accel_z_mps2, tau_s", [(2.0, PARAMS.motor_tau_up_s),
+                                                  (-2.0, PARAMS.motor_tau_down_s)])
+def test_vertical_acceleration_step_response(world, accel_z_mps2, tau_s):
+    """Level, the vertical channel is the motor lag alone: collective m(g + a_z) is commanded at
+    once (no attitude loop in between), and T = k_f ω² of a first-order ω is monotone. So:
+    no overshoot (bound 1 %), and a 10–90 % rise time of τ·ln 9 for the linearised lag
+    (27.5 ms up, 54.9 ms down); the ω² curvature and the zero-order hold move it by less than
+    one physics step (4.2 ms)."""
+    fleet = make_fleet(world, [[0, 0, 2.0]])
+    vz = [fleet.state()[1][0, 2]]
+    for _ in range(int(0.4 / DT_S)):
+        fleet.step(np.array([[0.0, 0.0, accel_z_mps2]]), DT_S)
+        vz.append(fleet.state()[1][0, 2])
+    achieved = np.diff(vz) / DT_S / accel_z_mps2       # normalised: 0 before, 1 at the end
+    times = np.arange(1, len(achieved) + 1) * DT_S
+
+    def crossing(level):
+        return float(np.interp(level, achieved[: np.argmax(achieved >= 0.999)],
+                               times[: np.argmax(achieved >= 0.999)]))
+
+    rise_s = crossing(0.9) - crossing(0.1)
+    assert abs(rise_s - tau_s * math.log(9.0)) < DT_S, rise_s
+    assert achieved.max() - 1.0 < 0.01
+    assert achieved[-1] == pytest.approx(1.0, abs=0.005)
+
+
+def test_lateral_command_gives_tilt_atan_a_over_g(world):
+    """At steady state the attitude loop needs no torque, so the body z settles exactly on the
+    commanded thrust direction; after 0.6 s (four 2 % settling times of the 0.15 s tilt
+    response) the residual transient is below 0.05°, the tolerance. The achieved acceleration
+    must then equal the command (1 %) and the heading stay held."""
+    cmds = np.array([[1.0, 0.0, 0.0], [0.0, -2.5, 0.0], [2.0, 2.0, 0.0]])
+    fleet = make_fleet(world, [[0, 0, 1.0], [0, 2.0, 1.0], [0, 4.0, 1.0]])
+    for _ in range(int(0.6 / DT_S)):
+        fleet.step(cmds, DT_S)
+    v0 = fleet.state()[1]
+    fleet.step(cmds, DT_S)
+    accel = (fleet.state()[1] - v0) / DT_S
+    rot = quat_to_rotmat(fleet.attitude_quat())
+    expected = np.arctan(np.linalg.norm(cmds, axis=1) / PARAMS.gravity_mps2)
+    np.testing.assert_allclose(tilt_rad(rot), expected, atol=math.radians(0.05))
+    tilt_dir = rot[:, :2, 2] / np.linalg.norm(rot[:, :2, 2], axis=1, keepdims=True)
+    cmd_dir = cmds[:, :2] / np.linalg.norm(cmds[:, :2], axis=1, keepdims=True)
+    np.testing.assert_allclose(tilt_dir, cmd_dir, atol=1e-3)
+    np.testing.assert_allclose(accel, cmds, atol=0.01 * np.abs(cmds).max())
+    np.testing.assert_allclose(yaw_rad(fleet.attitude_quat()), 0.0, atol=math.radians(1.0))
+
+
+def test_commands_beyond_the_limits_keep_rotors_in_range_and_body_upright(world):
+    cmds = np.array([[40.0, 0.0, 40.0],      # far beyond full thrust and tilt
+                     [0.0, 0.0, 100.0],      # straight up, beyond full thrust
+                     [0.0, 0.0, -50.0],      # faster than free fall
+                     [-30.0, 30.0, 0.0],     # sideways only, beyond the tilt limit
+                     [5.0, -60.0, -30.0]])
+    fleet = make_fleet(world, [[0, 3.0 * i, 20.0] for i in range(len(cmds))])
+    max_tilt, rpm_lo, rpm_hi, thrust_hi = 0.0, np.inf, 0.0, 0.0
+    for _ in range(int(1.0 / DT_S)):
+        fleet.step(cmds, DT_S)
+        rpm = fleet.rotor_speeds_rpm()
+        rpm_lo, rpm_hi = min(rpm_lo, rpm.min()), max(rpm_hi, rpm.max())
+        thrust_hi = max(thrust_hi, fleet.rotor_thrusts_N().sum(axis=1).max())
+        max_tilt = max(max_tilt, tilt_rad(quat_to_rotmat(fleet.attitude_quat())).max())
+    assert rpm_lo >= PARAMS.rotor_min_rpm and rpm_hi <= PARAMS.rotor_max_rpm
+    assert rpm_hi > 0.999 * PARAMS.rotor_max_rpm          # the commands did saturate
+    assert thrust_hi <= PARAMS.max_thrust_N * (1 + 1e-9)
+    assert max_tilt < GAINS.tilt_max_rad + math.radians(3.0), math.degrees(max_tilt)
+    np.testing.assert_allclose(yaw_rad(fleet.attitude_quat()), 0.0, atol=math.radians(2.0))
+
+
+def test_yaw_setpoint_is_reached(world):
+    """Catches sign errors in the spin directions, the reaction torque or the mixer."""
+    fleet = make_fleet(world, [[0, 0, 1.0], [1.0, 0, 1.0]])
+    fleet.yaw_sp_rad = np.array([0.3, -0.5])
+    for _ in range(40):
+        fleet.step(np.zeros((2, 3)), 0.05)
+    np.testing.assert_allclose(yaw_rad(fleet.attitude_quat()), [0.3, -0.5], atol=math.radians(1))
+
+
+# ----- the mixer alone -----
+
+@settings(max_examples=300, deadline=None)
+@given(collective=st.floats(-0.2, 1.0), tau_xy=st.floats(-4e-3, 4e-3),
+       tau_yx=st.floats(-4e-3, 4e-3), tau_z=st.floats(-4e-3, 4e-3))
+def test_mixer_limits_and_priorities(collective, tau_xy, tau_yx, tau_z):
+    mixer = Mixer(PARAMS)
+    torque = np.array([[tau_xy, tau_yx, tau_z]])
+    thrust = mixer.thrusts_N(np.array([collective]), torque)
+    assert np.all(thrust >= mixer.f_lo_N - 1e-15) and np.all(thrust <= mixer.f_hi_N + 1e-15)
+    achieved = mixer.allocation @ thrust[0]         # collective, tau_x, tau_y, tau_z
+    wanted = np.array([collective, tau_xy, tau_yx, tau_z])
+    exact = np.linalg.solve(mixer.allocation, wanted)
+    if np.all(exact >= mixer.f_lo_N) and np.all(exact <= mixer.f_hi_N):
+        np.testing.assert_allclose(achieved, wanted, atol=1e-12)
+        return
+    no_yaw = np.linalg.solve(mixer.allocation, [collective, tau_xy, tau_yx, 0.0])
+    if np.all(no_yaw >= mixer.f_lo_N) and np.all(no_yaw <= mixer.f_hi_N):
+        # feasible without yaw: collective and roll/pitch kept, only yaw given up (same sign)
+        np.testing.assert_allclose(achieved[:3], wanted[:3], atol=1e-12)
+        assert 0.0 <= achieved[3] * np.sign(tau_z) <= abs(tau_z) + 1e-15
+
+
+# ----- interface -----
+
+def test_duration_must_be_a_multiple_of_the_physics_step(world):
+    fleet = make_fleet(world, [[0, 0, 1.0]])
+    with pytest.raises(ValueError):
+        fleet.step(np.zeros((1, 3)), 0.01)           # 2.4 physics steps
+    with pytest.raises(ValueError):
+        fleet.step(np.zeros((2, 3)), 0.05)           # wrong shape
+    fleet.step(np.zeros((1, 3)), 0.05)
+    assert fleet.step_index == 12
+
+
+def test_external_force_hook_acts_every_physics_step(world):
+    """A hook that lifts the drone by its own weight doubles the net upward force: a = +g."""
+    fleet = make_fleet(world, [[0, 0, 1.0]])
+    seen = []
+
+    def lift(f: QuadrotorFleet, step_index: int) -> None:
+        seen.append(step_index)
+        pos = f.state()[0][0]
+        p.applyExternalForce(f.body_ids[0], -1, [0, 0, PARAMS.weight_N], pos.tolist(),
+                             p.WORLD_FRAME, physicsClientId=f.world.client)
+
+    fleet.external_force_hook = lift
+    fleet.step(np.zeros((1, 3)), 0.05)
+    assert seen == list(range(12))
+    v0 = fleet.state()[1][0, 2]
+    fleet.step(np.zeros((1, 3)), 0.05)
+    assert (fleet.state()[1][0, 2] - v0) / 0.05 == pytest.approx(PARAMS.gravity_mps2, rel=0.01)
+
+
+def test_contacts_reports_touching_drones_only(world):
+    # Side by side along x the rotor discs reach 0.0512 m: at 0.100 m apart they overlap by
+    # 2.4 mm, at 0.110 m a 7.6 mm gap is left. Drone 3 sits 2 cm above drone 0.
+    fleet = make_fleet(world, [[0, 0, 1.0], [0.100, 0, 1.0], [0.210, 0, 1.0], [0, 0, 1.02]])
+    assert sorted(fleet.contacts()) == [(0, 1), (0, 3)]
+    p.resetBasePositionAndOrientation(fleet.body_ids[3], [0, 0, 1.5], [0, 0, 0, 1],
+                                      physicsClientId=world.client)
+    p.resetBasePositionAndOrientation(fleet.body_ids[1], [0.100, 0.5, 1.0], [0, 0, 0, 1],
+                                      physicsClientId=world.client)
+    assert fleet.contacts() == []
+
+
+# ----- the rotor model alone -----
+
+def test_rotor_torques_match_the_mixer_allocation():
+    """The fleet applies torques from rotors.py, the controller plans with the mixer's matrix:
+    they must share the sign conventions (spin directions, rotor order)."""
+    from bullet_swarm.quadrotor.rotors import body_torques_Nm, rotor_thrusts_N
+    rpm = np.random.default_rng(1).uniform(PARAMS.rotor_min_rpm, PARAMS.rotor_max_rpm, (20, 4))
+    planned = rotor_thrusts_N(rpm, PARAMS) @ Mixer(PARAMS).allocation[1:].T
+    np.testing.assert_allclose(body_torques_Nm(rpm, PARAMS), planned, rtol=1e-12, atol=1e-18)
+
+
+def test_motor_lag_is_first_order_with_the_stated_time_constants():
+    from bullet_swarm.quadrotor.rotors import MotorLag
+    lag = MotorLag(np.full((2, 4), 10000.0), DT_S, PARAMS)
+    target = np.array([[20000.0] * 4, [5000.0] * 4])
+    for _ in range(12):                                   # 50 ms
+        speeds = lag.step(target)
+    expected = target + (10000.0 - target) * np.exp(-0.05 / np.array(
+        [[PARAMS.motor_tau_up_s], [PARAMS.motor_tau_down_s]]))
+    np.testing.assert_allclose(speeds, expected, rtol=1e-12)
+    assert np.all(lag.step(np.full((2, 4), 1e6)) <= PARAMS.rotor_max_rpm)
