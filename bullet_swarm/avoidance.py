@@ -26,6 +26,8 @@ class AvoidanceParams:
     neighbour_radius_m: float = 2.0
     max_neighbours: int = 7
     radius_m: float = 0.1
+    right_hand_mps: float = 0.0  # lateral bias speed of the right-hand rule; 0: off (paper)
+    right_hand_range_m: float = 0.5
 
     @property
     def dims(self) -> int:
@@ -68,3 +70,36 @@ def agent_rows(i: int, p_m: np.ndarray, v_mps: np.ndarray, neighbours: np.ndarra
     k = len(neighbours)
     normals[:, :k], offsets[:, :k] = nrm, off
     return normals, offsets
+
+
+def right_hand_bias(p_m: np.ndarray, tangent: np.ndarray, params: AvoidanceParams) -> np.ndarray:
+    """Lateral reference velocity (n, 3) m/s that makes agents keep to their right (ours).
+
+    Why: with 2D ORCA, two agents that meet head-on in the horizontal projection (on the
+    paper's curve, every agent on the upper half meets every agent on the lower half) brake to
+    a standstill, and the vector field's pull back onto the curve then holds them in a stable
+    symmetric deadlock: at rest, ORCA only forbids approaching and never asks for a sidestep.
+    A traffic rule breaks the symmetry: each agent adds to its reference a horizontal velocity
+    to the right of its direction of travel, of magnitude ``right_hand_mps`` times
+    (1 − d/range) for the closest neighbour ahead of it within ``right_hand_range_m``
+    horizontally. Agents meeting head-on then form two lanes and pass. Where the direction
+    of travel is vertical (no horizontal heading) the rule is silent.
+    """
+    n = p_m.shape[0]
+    out = np.zeros((n, 3))
+    if params.right_hand_mps <= 0 or params.dims == 0 or n < 2:
+        return out
+    heading = tangent[:, :2]
+    norm = np.linalg.norm(heading, axis=1)
+    heading = heading / np.maximum(norm, 1e-9)[:, None]
+    rel = p_m[None, :, :2] - p_m[:, None, :2]  # (i, j, 2): from i to j
+    dist = np.linalg.norm(rel, axis=-1)
+    ahead = (rel * heading[:, None, :]).sum(-1) > 0
+    weight = np.where(ahead & (dist < params.right_hand_range_m),
+                      1.0 - dist / params.right_hand_range_m, 0.0)
+    weight[np.diag_indices(n)] = 0.0
+    # Fade the rule out as the heading turns vertical (|horizontal tangent| -> 0).
+    strength = params.right_hand_mps * weight.max(axis=1) * np.clip(norm / 0.3, 0.0, 1.0)
+    right = np.column_stack([heading[:, 1], -heading[:, 0]])  # heading rotated by −90°
+    out[:, :2] = strength[:, None] * right
+    return out

@@ -71,7 +71,7 @@ class AgentsConfig:
 class FieldConfig:
     v_r_mps: float = _opt(0.1, "field speed |Φ|, m/s (paper: 0.1)", lo=0.0, hi=10.0,
                           lo_open=True)
-    k_f_per_m: float = _opt(20.0, "convergence gain k_f of G = (2/π)atan(k_f D), 1/m "
+    k_f_per_m: float = _opt(30.0, "convergence gain k_f of G = (2/π)atan(k_f D), 1/m "
                             "(ours; the paper does not give it)", lo=0.0, hi=1e4,
                             lo_open=True)
 
@@ -103,6 +103,11 @@ class AvoidanceConfig:
     neighbour_radius_m: float = _opt(2.0, "neighbours farther than this (horizontally for "
                                      "orca2d) are ignored, m", lo=0.0, lo_open=True)
     max_neighbours: int = _opt(7, "nearest neighbours considered per agent", lo=1, hi=64)
+    right_hand_mps: float = _opt(0.0, "right-hand rule: lateral reference speed that breaks "
+                                 "head-on deadlocks, m/s (ours; 0 = off, the paper's method)",
+                                 lo=0.0, hi=10.0)
+    right_hand_range_m: float = _opt(0.5, "right-hand rule acts on neighbours ahead closer "
+                                     "than this, horizontally, m", lo=0.0, lo_open=True)
 
 
 @dataclass

@@ -15,7 +15,7 @@ from typing import Callable, Protocol
 import numpy as np
 
 from . import metrics
-from .avoidance import AvoidanceParams, agent_rows, select_neighbours
+from .avoidance import AvoidanceParams, agent_rows, right_hand_bias, select_neighbours
 from .field import horizon_reference
 from .log import TrajectoryLog
 from .mpc import AgentMPC, MPCParams
@@ -67,7 +67,9 @@ def avoidance_params(sc: Scenario) -> AvoidanceParams:
     a = sc.avoidance
     return AvoidanceParams(method=a.method, tau_s=a.tau_s,
                            neighbour_radius_m=a.neighbour_radius_m,
-                           max_neighbours=a.max_neighbours, radius_m=sc.agents.radius_m)
+                           max_neighbours=a.max_neighbours, radius_m=sc.agents.radius_m,
+                           right_hand_mps=a.right_hand_mps,
+                           right_hand_range_m=a.right_hand_range_m)
 
 
 def make_fleet(sc: Scenario, world: World, colors: np.ndarray) -> Fleet:
@@ -87,6 +89,7 @@ def simulate(sc: Scenario, *, progress: bool = True,
     av = avoidance_params(sc)
     controllers = [AgentMPC(mpc_params(sc)) for _ in range(n)]
     u_prev = np.zeros((n, 3))
+    lead = dt * np.arange(1, sc.mpc.N + 1)[:, None]  # time ahead of each horizon step, s
     log = TrajectoryLog(n_ticks, n)
     contacts: list = []
     interrupted = False
@@ -104,13 +107,14 @@ def simulate(sc: Scenario, *, progress: bool = True,
                 ref = horizon_reference(curve, p, t, sc.mpc.N, dt, sc.field.v_r_mps,
                                         sc.field.k_f_per_m, direction)
                 here = ref.here
+                bias = right_hand_bias(p, here.tangent, av)
                 nbrs = select_neighbours(p, av)
                 u = np.zeros((n, 3))
                 solve_t, slack, ok = np.zeros(n), np.zeros(n), np.ones(n, bool)
                 for i in range(n):
                     normals, offsets = agent_rows(i, p, v, nbrs[i], av, sc.mpc.N, dt)
-                    x_ref = np.concatenate([ref.positions_m[i, 1:], ref.velocities_mps[i, 1:]],
-                                           axis=1)
+                    x_ref = np.concatenate([ref.positions_m[i, 1:] + bias[i] * lead,
+                                            ref.velocities_mps[i, 1:] + bias[i]], axis=1)
                     res = controllers[i].solve(np.concatenate([p[i], v[i]]), x_ref, normals,
                                                offsets, u_prev[i])
                     u[i], solve_t[i], slack[i], ok[i] = (res.u_mps2, res.solve_time_s,

@@ -1,0 +1,149 @@
+"""MPC: prediction model, agreement with an independent solution and across solvers,
+path following without neighbours, infeasible ORCA sets and solver failures."""
+
+import numpy as np
+import pytest
+
+from bullet_swarm import scenario, sim
+from bullet_swarm.mpc import SLACK_ACTIVE_MPS, AgentMPC, MPCParams, prediction_matrices
+
+N, M = 10, 7
+
+
+def test_prediction_matches_double_integrator():
+    """The condensed maps equal stepping x(k+1) = A x(k) + B u(k) with the exact ZOH A, B."""
+    dt = 0.05
+    gp, gv = prediction_matrices(dt, N)
+    a = np.array([[1, dt], [0, 1]])
+    b = np.array([dt ** 2 / 2, dt])
+    rng = np.random.default_rng(0)
+    u = rng.normal(size=N)
+    x = np.array([0.3, -0.2])
+    for k in range(N):
+        x = a @ x + b * u[k]
+        assert x[0] == pytest.approx(0.3 + (k + 1) * dt * -0.2 + gp[k] @ u, abs=1e-14)
+        assert x[1] == pytest.approx(-0.2 + gv[k] @ u, abs=1e-14)
+
+
+def unconstrained_solution(x0, x_ref, u_prev, dt=0.05, n=N):
+    """Minimise the MPC cost with numpy least squares, states simulated explicitly."""
+    gp, gv = prediction_matrices(dt, n)
+    # Build cost as || W (F u − r) ||² with u = [u_x(0..N−1), u_y, u_z] stacked per axis.
+    big_rows, big_rhs = [], []
+    for axis in range(3):
+        sel = np.zeros((n, 3 * n))
+        sel[:, axis * n:(axis + 1) * n] = np.eye(n)
+        p_free = x0[axis] + np.arange(1, n + 1) * dt * x0[3 + axis]
+        big_rows += [gp @ sel, gv @ sel, sel]
+        big_rhs += [x_ref[:, axis] - p_free, x_ref[:, 3 + axis] - x0[3 + axis], np.zeros(n)]
+        diff = np.eye(n) - np.eye(n, k=-1)
+        big_rows.append(diff @ sel)
+        r = np.zeros(n)
+        r[0] = u_prev[axis]
+        big_rhs.append(r)
+    a = np.vstack(big_rows)
+    b = np.concatenate(big_rhs)
+    u = np.linalg.lstsq(a, b, rcond=None)[0]
+    return np.array([u[0], u[n], u[2 * n]])
+
+
+def random_problem(rng, with_rows=True, dims=2):
+    x0 = np.r_[rng.normal(0, 0.5, 3), rng.normal(0, 0.1, 3)]
+    x_ref = np.column_stack([x0[:3] + np.outer(np.arange(1, N + 1) * 0.05, rng.normal(0, 0.1, 3)),
+                             np.tile(rng.normal(0, 0.1, 3), (N, 1))])
+    nrm = rng.normal(size=(N, M, dims))
+    nrm /= np.linalg.norm(nrm, axis=-1, keepdims=True)
+    # Offsets below n·v0 keep u = 0 (v(k) = v0) strictly feasible: the hard ORCA set is not
+    # empty, while the reference (random) pushes against many rows.
+    off = (nrm @ x0[3:3 + dims] - rng.uniform(0.002, 0.05, (N, M)) if with_rows
+           else np.full((N, M), np.nan))
+    return x0, x_ref, nrm, off, rng.normal(0, 0.2, 3)
+
+
+def test_qp_without_active_constraints_equals_least_squares():
+    mpc = AgentMPC(MPCParams(orca_dims=2, u_max_mps2=100.0, v_max_mps=100.0))
+    rng = np.random.default_rng(1)
+    for _ in range(10):
+        x0, x_ref, nrm, off, u_prev = random_problem(rng, with_rows=False)
+        res = mpc.solve(x0, x_ref, nrm, off, u_prev)
+        np.testing.assert_allclose(res.u_mps2, unconstrained_solution(x0, x_ref, u_prev),
+                                   atol=1e-8)
+
+
+@pytest.mark.parametrize("solver", ["daqp", "osqp", "piqp", "qpoases", "proxqp"])
+@pytest.mark.parametrize("dims", [2, 3])
+def test_qp_solvers_agree_with_ipopt(solver, dims):
+    ipopt = AgentMPC(MPCParams(solver="ipopt", orca_dims=dims))
+    qp = AgentMPC(MPCParams(solver=solver, orca_dims=dims))
+    rng = np.random.default_rng(2)
+    active = 0
+    for _ in range(15):
+        prob = random_problem(rng, dims=dims)
+        a, b = ipopt.solve(*prob), qp.solve(*prob)
+        assert a.success and b.success
+        np.testing.assert_allclose(b.u_mps2, a.u_mps2, atol=1e-4)
+        assert b.slack_max_mps < SLACK_ACTIVE_MPS and a.slack_max_mps < SLACK_ACTIVE_MPS
+        g, a_nz, lba, uba = qp.problem_data(*prob)
+        z = np.concatenate([b.u_plan_mps2.ravel(), np.zeros(qp.n_slack)])
+        rows = qp.constraint_values(a_nz, z)[3 * N:]
+        active += int(np.sum(np.abs(rows - lba[3 * N:]) < 1e-6))
+    assert active > 10  # the random ORCA rows really constrained the solutions
+
+
+def test_orca_rows_are_respected():
+    """Every planned velocity satisfies its ORCA rows (the constraint acts on v(k), k=1..N)."""
+    mpc = AgentMPC(MPCParams(orca_dims=2))
+    rng = np.random.default_rng(4)
+    for _ in range(10):
+        x0, x_ref, nrm, off, u_prev = random_problem(rng)
+        res = mpc.solve(x0, x_ref, nrm, off, u_prev)
+        v = x0[3:] + 0.05 * np.cumsum(res.u_plan_mps2, axis=0)  # v(1..N)
+        assert np.all(np.einsum("kmd,kd->km", nrm, v[:, :2]) >= off - 1e-6)
+        assert np.all(np.abs(v) <= 0.5 + 1e-6)
+        assert np.all(np.abs(res.u_plan_mps2) <= 1.0 + 1e-9)
+
+
+def test_infeasible_orca_set_returns_a_command_and_is_counted():
+    mpc = AgentMPC(MPCParams(orca_dims=2))
+    nrm = np.zeros((N, M, 2))
+    off = np.full((N, M), np.nan)
+    # v_x >= 0.3 and −v_x >= 0.3 cannot both hold.
+    nrm[:, 0], off[:, 0] = [1.0, 0.0], 0.3
+    nrm[:, 1], off[:, 1] = [-1.0, 0.0], 0.3
+    x0 = np.zeros(6)
+    x_ref = np.zeros((N, 6))
+    res = mpc.solve(x0, x_ref, nrm, off, np.zeros(3))
+    assert res.success
+    assert np.all(np.isfinite(res.u_mps2))
+    assert res.slack_max_mps > SLACK_ACTIVE_MPS
+    # The L1 slack is exact: the smallest relaxation, 0.3 m/s, and no more.
+    assert res.slack_max_mps == pytest.approx(0.3, abs=1e-4)
+
+
+def test_solver_failure_brakes_and_is_reported(monkeypatch):
+    mpc = AgentMPC(MPCParams(orca_dims=2))
+
+    def fail():
+        raise RuntimeError("simulated solver crash")
+
+    monkeypatch.setattr(mpc, "_evaluate", fail)
+    x0 = np.array([0, 0, 1, 0.02, -0.3, 0.0])
+    res = mpc.solve(x0, np.zeros((N, 6)))
+    assert not res.success
+    # Brake: cancel the velocity in one step where the acceleration bound allows it.
+    np.testing.assert_allclose(res.u_mps2, [-0.4, 1.0, 0.0])
+
+
+def test_single_agent_stays_within_2cm_of_paper_curve():
+    """With no neighbours, MPC + field keep the agent on the curve (k_f = 30 1/m, Q = R = I).
+
+    With the paper's weights the MPC trades acceleration against velocity error, so the agent
+    settles slightly outside the circle (a 6 cm lag was measured with k_f = 5 1/m); k_f = 20
+    keeps it under 2 cm (1.6 cm measured)."""
+    sc = scenario.from_dict({"duration_s": 60.0, "agents": {"count": 1, "s0": [0.3]},
+                             "avoidance": {"method": "none"}, "field": {"k_f_per_m": 30.0},
+                             "video": {"enabled": False}})
+    r = sim.simulate(sc, progress=False)
+    t, d = r.log["t_s"], r.log["curve_distance_m"][:, 0]
+    assert d[t > 10.0].max() < 0.02
+    assert r.summary["solver_failures"] == 0

@@ -1,0 +1,112 @@
+"""Scenario files and the command line: validation messages, exit codes, run folders."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from bullet_swarm import scenario
+
+REPO = Path(__file__).resolve().parent.parent
+
+GOOD = """
+name = "tiny"
+duration_s = 0.5
+[agents]
+count = 2
+s0 = [0.5, 3.5]
+[avoidance]
+method = "orca2d"
+[video]
+enabled = false
+"""
+
+
+def run_cli(*args, cwd=None):
+    return subprocess.run([sys.executable, "-m", "bullet_swarm.run", *map(str, args)],
+                          capture_output=True, text=True, cwd=cwd or REPO, timeout=300)
+
+
+# (what is wrong, TOML text, key expected in the message, value, words of the rule)
+BAD = [
+    ("unknown key", GOOD.replace("count = 2", "count = 2\ncolour = 'red'"),
+     "agents.colour", "'red'", "unknown key"),
+    ("wrong type", GOOD.replace("count = 2", "count = 'two'"),
+     "agents.count", "'two'", "must be an integer"),
+    ("out of range", GOOD.replace('method = "orca2d"', 'method = "orca2d"\ntau_s = -1.0'),
+     "avoidance.tau_s", "-1.0", "must be a number in (0.0, 60.0]"),
+    ("bad choice", GOOD.replace('method = "orca2d"', 'method = "orca4d"'),
+     "avoidance.method", "'orca4d'", "must be one of 'orca2d', 'orca3d', 'none'"),
+    ("curve faster than v_r", GOOD + "[curve]\nkind = 'paper'\nomega_radps = 1.0\n",
+     "field.v_r_mps", "0.1", "must exceed the curve's own speed"),
+    ("agents start stacked", GOOD.replace("s0 = [0.5, 3.5]", "s0 = [0.5, -0.5]"),
+     "agents.s0", "[0.5, -0.5]", "at least 2 x agents.radius_m"),
+    ("unknown curve key", GOOD + "[curve]\nkind = 'circle'\nwobble_m = 0.1\n",
+     "curve.wobble_m", "0.1", "unknown key for curve kind 'circle'"),
+    ("wrong list length", GOOD + "[mpc]\nQ = [1.0, 1.0]\n",
+     "mpc.Q", "[1.0, 1.0]", "must be a list of 6 values"),
+    ("not TOML", "name = \n", "(syntax)", "", "must be valid TOML"),
+]
+
+
+@pytest.mark.parametrize("what,text,key,value,rule", BAD, ids=[b[0] for b in BAD])
+def test_bad_scenario_gives_one_clear_message(tmp_path, what, text, key, value, rule):
+    path = tmp_path / "bad.toml"
+    path.write_text(text)
+    out = tmp_path / "out"
+    r = run_cli(path, "--out", out)
+    assert r.returncode == 2, r.stderr
+    assert "Traceback" not in r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1, r.stderr
+    msg = lines[0]
+    assert str(path) in msg and key in msg and value in msg and rule in msg, msg
+    assert not out.exists()  # nothing was started, nothing half-written
+
+
+def test_missing_file_lists_available_scenarios(tmp_path):
+    r = run_cli("no_such_scenario")
+    assert r.returncode == 2
+    assert "no_such_scenario" in r.stderr and "paper_motion_8" in r.stderr
+    assert "Traceback" not in r.stderr
+
+
+def test_bad_override_is_reported_like_a_bad_file(tmp_path):
+    path = tmp_path / "ok.toml"
+    path.write_text(GOOD)
+    r = run_cli(path, "--duration", "-3")
+    assert r.returncode == 2 and "duration_s" in r.stderr and "-3.0" in r.stderr
+
+
+def test_run_writes_outputs_and_never_overwrites(tmp_path):
+    path = tmp_path / "ok.toml"
+    path.write_text(GOOD)
+    out = tmp_path / "run"
+    first = run_cli(path, "--out", out, "--quiet")
+    second = run_cli(path, "--out", out, "--quiet", "--avoidance", "none")
+    assert first.returncode == 0 and second.returncode == 0, first.stderr + second.stderr
+    a, b = json.loads((out / "summary.json").read_text()), json.loads(
+        (tmp_path / "run-2" / "summary.json").read_text())
+    assert a["avoidance"] == "orca2d" and b["avoidance"] == "none"
+    log = np.load(out / "trajectory.npz")
+    assert log["positions_m"].shape == (10, 2, 3)  # 0.5 s at T_s = 50 ms, 2 agents
+    assert json.loads((out / "scenario.json").read_text())["agents"]["count"] == 2
+
+
+def test_overrides_are_validated_and_applied():
+    sc = scenario.load("paper_motion_8")
+    sc2 = scenario.with_overrides(sc, **{"avoidance.method": "orca3d", "seed": 4})
+    assert (sc2.avoidance.method, sc2.seed) == ("orca3d", 4)
+    assert sc.avoidance.method == "orca2d"  # the original is untouched
+    with pytest.raises(scenario.ScenarioError, match="mpc.solver"):
+        scenario.with_overrides(sc, **{"mpc.solver": "gurobi"})
+
+
+@pytest.mark.parametrize("path", sorted((REPO / "scenarios").glob("*.toml")),
+                         ids=lambda p: p.stem)
+def test_every_shipped_scenario_loads(path):
+    sc = scenario.load(path)
+    assert sc.agents.count == len(sc.start_positions())
