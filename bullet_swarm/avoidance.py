@@ -3,7 +3,7 @@
 This module owns the choice of method (``orca2d``: horizontal cylinders, the paper's method;
 ``orca3d``: spheres, the baseline; ``none``), the neighbour selection (nearest within a radius,
 measured horizontally for the 2D method since its cylinders are infinitely tall) and the packing
-of the half-planes of ``orca.horizon_halfplanes`` into fixed-size arrays. It works on the
+of the half-planes of ORCA into fixed-size arrays, for all agents at once. It works on the
 measured state of all agents at one tick (every agent sees the same snapshot: distributed MPC
 with broadcast states, as in the paper).
 """
@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .orca import horizon_halfplanes
+from .orca import orca_halfplanes, propagate_constant_velocity
 
 DIMS = {"orca2d": 2, "orca3d": 3, "none": 0}
 
@@ -53,22 +53,35 @@ def select_neighbours(p_m: np.ndarray, params: AvoidanceParams) -> list[np.ndarr
     return out
 
 
-def agent_rows(i: int, p_m: np.ndarray, v_mps: np.ndarray, neighbours: np.ndarray,
+def swarm_rows(p_m: np.ndarray, v_mps: np.ndarray, neighbours: list[np.ndarray],
                params: AvoidanceParams, n_steps: int, dt_s: float):
-    """ORCA rows of agent i over the horizon, padded to ``max_neighbours`` slots.
+    """ORCA rows of every agent over the horizon, in one vectorised call.
 
-    Returns normals (N, M, dims) and offsets (N, M) m/s; empty slots have offset NaN.
+    Neighbour lists are padded to ``max_neighbours`` slots; for each agent i, slot j and step
+    k = 1..N the half-plane is ``orca.horizon_halfplanes``'s (positions propagated at constant
+    velocity). Returns normals (n, N, M, dims) and offsets (n, N, M) m/s; empty slots have
+    offset NaN (the MPC drops those rows).
     """
-    m, d = params.max_neighbours, params.dims
-    normals = np.zeros((n_steps, m, max(d, 1)))
-    offsets = np.full((n_steps, m), np.nan)
-    if d == 0 or len(neighbours) == 0:
+    n, m, d = p_m.shape[0], params.max_neighbours, params.dims
+    normals = np.zeros((n, n_steps, m, max(d, 1)))
+    offsets = np.full((n, n_steps, m), np.nan)
+    if d == 0 or n < 2:
         return normals, offsets
-    nrm, off = horizon_halfplanes(p_m[i], v_mps[i], params.radius_m, p_m[neighbours],
-                                  v_mps[neighbours], params.radius_m, params.tau_s, dt_s,
-                                  n_steps, d)
-    k = len(neighbours)
-    normals[:, :k], offsets[:, :k] = nrm, off
+    idx = np.zeros((n, m), dtype=int)
+    used = np.zeros((n, m), dtype=bool)
+    for i, nb in enumerate(neighbours):
+        idx[i, :len(nb)], used[i, :len(nb)] = nb, True
+    pj, vj = p_m[idx], v_mps[idx]  # (n, M, 3)
+    # Empty slots get a far, still stand-in so the geometry stays regular; masked below.
+    pj = np.where(used[..., None], pj, p_m[:, None, :] + np.array([1e3, 0.0, 0.0]))
+    vj = np.where(used[..., None], vj, 0.0)
+    pi_k = propagate_constant_velocity(p_m, v_mps, n_steps, dt_s)  # (N, n, 3)
+    pj_k = propagate_constant_velocity(pj, vj, n_steps, dt_s)  # (N, n, M, 3)
+    nrm, off = orca_halfplanes(pi_k[:, :, None, :d], v_mps[None, :, None, :d],
+                               params.radius_m, pj_k[..., :d], vj[None, ..., :d],
+                               params.radius_m, params.tau_s, dt_s)  # (N, n, M, ·)
+    normals[:] = np.moveaxis(nrm, 0, 1)
+    offsets[:] = np.where(used[:, None, :], np.moveaxis(off, 0, 1), np.nan)
     return normals, offsets
 
 

@@ -18,8 +18,8 @@ TWO_PI = 2.0 * np.pi
 
 def _stack(x, y, z) -> np.ndarray:
     """Components (broadcast together) -> array with a trailing axis of 3."""
-    shape = np.broadcast_shapes(np.shape(x), np.shape(y), np.shape(z))
-    out = np.empty(shape + (3,))
+    # np.broadcast is C-level; np.broadcast_shapes costs ~6 µs a call (this is a hot path).
+    out = np.empty(np.broadcast(x, y, z).shape + (3,))
     out[..., 0], out[..., 1], out[..., 2] = x, y, z
     return out
 
@@ -59,7 +59,7 @@ class PaperCurve:
 
     def d_dt(self, s, t):
         s, t = np.asarray(s, float), np.asarray(t, float)
-        zero = np.zeros(np.broadcast(s, t).shape)
+        zero = 0.0
         return _stack(zero,
                       self.wobble_m * np.sin(2 * s) * self.omega_radps * np.cos(self.omega_radps * t),
                       zero)
@@ -94,17 +94,17 @@ class CircleCurve:
     def d_ds(self, s, t):
         s, t = np.asarray(s, float), np.asarray(t, float)
         r = self._r(t)
-        return _stack(-r * np.sin(s), r * np.cos(s), np.zeros(np.broadcast(s, t).shape))
+        return _stack(-r * np.sin(s), r * np.cos(s), 0.0)
 
     def d_ds2(self, s, t):
         s, t = np.asarray(s, float), np.asarray(t, float)
         r = self._r(t)
-        return _stack(-r * np.cos(s), -r * np.sin(s), np.zeros(np.broadcast(s, t).shape))
+        return _stack(-r * np.cos(s), -r * np.sin(s), 0.0)
 
     def d_dt(self, s, t):
         s, t = np.asarray(s, float), np.asarray(t, float)
         dr = self.breathing_m * self.omega_radps * np.cos(self.omega_radps * t)
-        return _stack(dr * np.cos(s), dr * np.sin(s), np.zeros(np.broadcast(s, t).shape))
+        return _stack(dr * np.cos(s), dr * np.sin(s), 0.0)
 
     def max_time_speed_mps(self) -> float:
         return abs(self.breathing_m * self.omega_radps)
@@ -159,7 +159,7 @@ class FigureEightCurve:
         x, y, _ = self._local(s)
         c, s_ = np.cos(self.omega_radps * t), np.sin(self.omega_radps * t)
         w = self.omega_radps
-        return _stack(w * (-s_ * x - c * y), w * (c * x - s_ * y), np.zeros(np.broadcast(s, t).shape))
+        return _stack(w * (-s_ * x - c * y), w * (c * x - s_ * y), 0.0)
 
     def max_time_speed_mps(self) -> float:
         return abs(self.omega_radps) * float(np.hypot(self.half_length_m, 0.5 * self.half_width_m))
@@ -196,7 +196,7 @@ class SaddleCurve:
 
     def d_dt(self, s, t):
         s, t = np.asarray(s, float), np.asarray(t, float)
-        zero = np.zeros(np.broadcast(s, t).shape)
+        zero = 0.0
         return _stack(zero, zero,
                       self.amplitude_m * self.omega_radps * np.cos(2 * s + self.omega_radps * t))
 

@@ -20,7 +20,9 @@ from .curves import TWO_PI
 # for every curve in curves.py (their curvature radius is far above 0.1 m times their size).
 N_COARSE_SAMPLES = 64
 NEWTON_ITERATIONS = 5
-NEWTON_ITERATIONS_WARM = 3  # from a nearby guess (the previous horizon step), 3 suffice
+# From the previous horizon step's s* (v_r·T_s = 5 mm away along the curve, ~0.005 rad),
+# Newton's quadratic convergence reaches ~1e-9 rad in 2 iterations.
+NEWTON_ITERATIONS_WARM = 2
 _EPS_DISTANCE_M = 1e-9
 
 

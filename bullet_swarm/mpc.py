@@ -30,6 +30,9 @@ import casadi as ca
 import numpy as np
 
 SLACK_ACTIVE_MPS = 1e-4  # a slack above this counts as an activation (solver tolerance ~1e-6)
+# Lower bound given to empty ORCA slots: always inactive (|v| <= v_max), yet finite, because
+# some solvers (PIQP) warn on every solve about rows bounded by ±inf on both sides.
+INACTIVE_ROW_LOWER = -1e3
 FEASIBILITY_TOL = 1e-5  # constraint violation (m/s, m/s²) above which a solve counts as failed
 
 # Options that silence each solver and turn failures into a status instead of an exception.
@@ -219,7 +222,7 @@ class AgentMPC:
         reach = (k * p.dt_s * p.u_max_mps2).repeat(3)
         v_hi = np.maximum(p.v_max_mps, v_free - reach)
         v_lo = np.minimum(-p.v_max_mps, v_free + reach)
-        lba = np.concatenate([v_lo - v_free, np.full(n_orca, -np.inf)])
+        lba = np.concatenate([v_lo - v_free, np.full(n_orca, INACTIVE_ROW_LOWER)])
         uba = np.concatenate([v_hi - v_free, np.full(n_orca, np.inf)])
         if self.n_slack:
             m, d = p.max_rows, p.orca_dims
@@ -229,9 +232,9 @@ class AgentMPC:
             nrm = np.zeros((n, m, d))
             nrm[:, :normals.shape[1]] = np.where(used[..., None], normals, 0.0)
             a_nz[self._orca_nz] = p.dt_s * nrm[self._orca_src]
-            low = np.full((n, m), -np.inf)
+            low = np.full((n, m), INACTIVE_ROW_LOWER)
             low[:, :offsets.shape[1]] = np.where(used, offsets - nrm[:, :offsets.shape[1]]
-                                                 @ v0[:d], -np.inf)
+                                                 @ v0[:d], INACTIVE_ROW_LOWER)
             lba[3 * n:] = low.ravel()
         return g, a_nz, lba, uba
 

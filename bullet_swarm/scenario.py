@@ -133,6 +133,8 @@ class Scenario:
     duration_s: float = _opt(60.0, "simulated duration, s", lo=0.0, hi=1e5, lo_open=True)
     seed: int = _opt(0, "random seed (start jitter, particles)", lo=0)
     model: str = _opt("point-mass", "agent model", choices=MODELS)
+    physics_hz: float = _opt(240.0, "physics rate of the quadrotor model, Hz; an integer "
+                             "multiple of the control rate 1/mpc.T_s", lo=10.0, hi=10000.0)
     curve: dict = field(default_factory=lambda: {"kind": "paper"})
     agents: AgentsConfig = field(default_factory=AgentsConfig)
     field: FieldConfig = dataclasses.field(default_factory=FieldConfig)
@@ -306,8 +308,11 @@ def _check_consistency(sc: Scenario, file) -> None:
                 f"agents {min(i, j)} and {max(i, j)} start {d[i, j]:.3f} m apart horizontally; "
                 f"starts must be at least 2 x agents.radius_m = {2 * a.radius_m:.3f} m apart "
                 "horizontally (no agent may start above another)")
-    if sc.mpc.solver == "ipopt" and sc.mpc.N * sc.agents.count > 10_000:
-        raise ScenarioError(file, "mpc.N", sc.mpc.N, "too large for ipopt with this many agents")
+    ratio = sc.physics_hz * sc.mpc.T_s
+    if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
+        raise ScenarioError(file, "physics_hz", sc.physics_hz,
+                            f"must be an integer multiple of the control rate 1/mpc.T_s = "
+                            f"{1 / sc.mpc.T_s:g} Hz")
 
 
 def resolve_path(name_or_path: str | Path) -> Path:

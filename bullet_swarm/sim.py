@@ -15,7 +15,7 @@ from typing import Callable, Protocol
 import numpy as np
 
 from . import metrics
-from .avoidance import AvoidanceParams, agent_rows, right_hand_bias, select_neighbours
+from .avoidance import AvoidanceParams, right_hand_bias, select_neighbours, swarm_rows
 from .field import horizon_reference
 from .log import TrajectoryLog
 from .mpc import AgentMPC, MPCParams
@@ -76,7 +76,23 @@ def make_fleet(sc: Scenario, world: World, colors: np.ndarray) -> Fleet:
     start = sc.start_positions()
     if sc.model == "point-mass":
         return PointMassFleet(world, start, colors, sc.agents.footprint_radius_m)
-    raise NotImplementedError(f"model {sc.model!r} is not available yet")
+    from .quadrotor.fleet import QuadrotorFleet
+    return QuadrotorFleet(world, start, colors)
+
+
+# Per-drone arrays the quadrotor model adds to the log (name -> (shape, dtype)).
+QUADROTOR_LOG = {
+    "attitude_xyzw": (("n", 4), float),
+    "rotor_speeds_rpm": (("n", 4), float),
+    "rotor_thrusts_N": (("n", 4), float),
+}
+
+
+def _model_row(fleet) -> dict:
+    if not hasattr(fleet, "attitude_quat"):
+        return {}
+    return {"attitude_xyzw": fleet.attitude_quat(), "rotor_speeds_rpm": fleet.rotor_speeds_rpm(),
+            "rotor_thrusts_N": fleet.rotor_thrusts_N()}
 
 
 def simulate(sc: Scenario, *, progress: bool = True,
@@ -90,7 +106,7 @@ def simulate(sc: Scenario, *, progress: bool = True,
     controllers = [AgentMPC(mpc_params(sc)) for _ in range(n)]
     u_prev = np.zeros((n, 3))
     lead = dt * np.arange(1, sc.mpc.N + 1)[:, None]  # time ahead of each horizon step, s
-    log = TrajectoryLog(n_ticks, n)
+    log = TrajectoryLog(n_ticks, n, QUADROTOR_LOG if sc.model == "quadrotor" else None)
     contacts: list = []
     interrupted = False
     bar = None
@@ -98,25 +114,26 @@ def simulate(sc: Scenario, *, progress: bool = True,
         from tqdm import tqdm
         bar = tqdm(total=n_ticks, unit="tick", desc=sc.name, dynamic_ncols=True, leave=True)
     wall0 = time.perf_counter()
-    with World() as world:
+    with World(physics_hz=sc.physics_hz) as world:
         fleet = make_fleet(sc, world, agent_colors(n))
         try:
             for tick in range(n_ticks):
                 t = tick * dt
                 p, v = fleet.state()
+                model_row = _model_row(fleet)
                 ref = horizon_reference(curve, p, t, sc.mpc.N, dt, sc.field.v_r_mps,
                                         sc.field.k_f_per_m, direction)
                 here = ref.here
                 bias = right_hand_bias(p, here.tangent, av)
                 nbrs = select_neighbours(p, av)
+                normals, offsets = swarm_rows(p, v, nbrs, av, sc.mpc.N, dt)
                 u = np.zeros((n, 3))
                 solve_t, slack, ok = np.zeros(n), np.zeros(n), np.ones(n, bool)
                 for i in range(n):
-                    normals, offsets = agent_rows(i, p, v, nbrs[i], av, sc.mpc.N, dt)
                     x_ref = np.concatenate([ref.positions_m[i, 1:] + bias[i] * lead,
                                             ref.velocities_mps[i, 1:] + bias[i]], axis=1)
-                    res = controllers[i].solve(np.concatenate([p[i], v[i]]), x_ref, normals,
-                                               offsets, u_prev[i])
+                    res = controllers[i].solve(np.concatenate([p[i], v[i]]), x_ref, normals[i],
+                                               offsets[i], u_prev[i])
                     u[i], solve_t[i], slack[i], ok[i] = (res.u_mps2, res.solve_time_s,
                                                          res.slack_max_mps, res.success)
                 fleet.step(u, dt)
@@ -126,9 +143,9 @@ def simulate(sc: Scenario, *, progress: bool = True,
                            reference_velocities_mps=here.velocity_mps,
                            curve_distance_m=here.distance_m, s_star_rad=here.s_star,
                            solve_time_s=solve_t, slack_mps=slack, solver_ok=ok,
-                           neighbours=[len(x) for x in nbrs])
+                           neighbours=[len(x) for x in nbrs], **model_row)
                 for pair in fleet.contacts():
-                    contacts.append((t, *pair))
+                    contacts.append((t + dt, *pair))
                 if observers:
                     info = TickInfo(t + dt, *fleet.state(), float(
                         metrics.min_horizontal_distance_series(fleet.state()[0][None])[0]))
@@ -144,7 +161,8 @@ def simulate(sc: Scenario, *, progress: bool = True,
     arrays = log.arrays()
     summary = metrics.summarise(arrays, sc.agents.footprint_radius_m, dt)
     summary["interrupted"] = interrupted
-    summary["contacts"] = len(contacts)
+    summary["contacts"] = len(contacts)  # (tick, pair) samples in contact
+    summary["collision_pairs"] = sorted({(int(i), int(j)) for _, i, j in contacts})
     wall = time.perf_counter() - wall0
     summary["wall_time_s"] = wall
     summary["real_time_factor"] = summary["duration_s"] / wall if wall > 0 else None
