@@ -64,6 +64,16 @@ class PaperCurve:
                       self.wobble_m * np.sin(2 * s) * self.omega_radps * np.cos(self.omega_radps * t),
                       zero)
 
+    def jet(self, s, t):
+        """(C, ∂C/∂s, ∂²C/∂s²) in one pass, sharing the trigonometry (the closest-point hot path)."""
+        s, t = np.asarray(s, float), np.asarray(t, float)
+        cs, ss = np.cos(s), np.sin(s)
+        c2, s2 = np.cos(2 * s), np.sin(2 * s)
+        w = self.wobble_m * np.sin(self.omega_radps * t)
+        r = self.radius_m
+        return (_stack(r * cs, w * s2, self.z0_m - r * ss), _stack(-r * ss, 2 * w * c2, -r * cs),
+                _stack(-r * cs, -4 * w * s2, r * ss))
+
     def max_time_speed_mps(self) -> float:
         return abs(self.wobble_m * self.omega_radps)
 

@@ -47,11 +47,13 @@ def closest_parameter(curve, p_m: np.ndarray, t_s: float,
     else:
         s = np.asarray(s_guess, float).copy()
         iterations = NEWTON_ITERATIONS_WARM
+    jet = getattr(curve, "jet", None) or (
+        lambda s_, t_: (curve.position(s_, t_), curve.d_ds(s_, t_), curve.d_ds2(s_, t_)))
     for _ in range(iterations):
-        e = curve.position(s, t_s) - p
-        cs = curve.d_ds(s, t_s)
+        c, cs, css = jet(s, t_s)
+        e = c - p
         f = (e * cs).sum(-1)
-        fp = (cs * cs).sum(-1) + (e * curve.d_ds2(s, t_s)).sum(-1)
+        fp = (cs * cs).sum(-1) + (e * css).sum(-1)
         # Where the second derivative is not positive (near a local maximum of the distance)
         # Newton would climb; step downhill by a fixed fraction of the spacing instead.
         step = np.where(fp > 0, -f / np.where(fp > 0, fp, 1.0), -np.sign(f) * 0.25 * spacing)
