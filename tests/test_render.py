@@ -1,0 +1,289 @@
+"""Off-screen rendering, video and plots: geometry of the overlays, occlusion by the depth
+buffer, both back-ends and the fallback, MP4 files that survive an interrupt, the run plots."""
+
+import functools
+import signal
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import imageio.v2 as iio
+import numpy as np
+import pybullet as p
+import pytest
+from matplotlib.colors import rgb_to_hsv
+
+from bullet_swarm.plots import plot_run
+from bullet_swarm.render import (FORCE_EGL_FAIL_ENV, FrameRenderer, RenderBackendError,
+                                 VideoWriter, open_render_client)
+from bullet_swarm.render.camera import look_at, perspective, yaw_pitch_eye
+from bullet_swarm.world import World, agent_colors
+
+REPO = Path(__file__).resolve().parents[1]
+CRAZYFLIE_URDF = REPO / "assets" / "crazyflie21.urdf"
+
+
+@functools.cache
+def egl_why_not() -> str | None:
+    """Why the EGL back-end cannot be used here, or None (asked once, when first needed)."""
+    try:
+        open_render_client("egl").close()
+    except RenderBackendError as err:
+        return str(err)
+    return None
+
+
+def require_egl() -> None:
+    if egl_why_not() is not None:
+        pytest.skip(f"EGL unusable here: {egl_why_not()}")
+
+
+@pytest.fixture(params=["tiny", "egl"])
+def renderer(request):
+    if request.param == "egl":
+        require_egl()
+    return request.param
+
+
+def circle_curve(radius_m=1.0, z_m=1.5, k=120):
+    s = np.linspace(0.0, 2 * np.pi, k, endpoint=False)
+    return np.column_stack([radius_m * np.cos(s), radius_m * np.sin(s), np.full(k, z_m)])
+
+
+@pytest.fixture
+def world():
+    w = World()
+    yield w
+    w.close()
+
+
+def hue_fraction(rgb_patch: np.ndarray, hue: float) -> float:
+    """Fraction of a patch's pixels that are saturated and within 0.04 of ``hue``."""
+    hsv = rgb_to_hsv(rgb_patch.reshape(-1, 3) / 255.0)
+    dh = np.abs(hsv[:, 0] - hue)
+    dh = np.minimum(dh, 1.0 - dh)
+    return float(np.mean((dh < 0.04) & (hsv[:, 1] > 0.45) & (hsv[:, 2] > 0.2)))
+
+
+def patch(img, xy, r=3):
+    x, y = int(xy[0]), int(xy[1])
+    return img[max(y - r, 0):y + r + 1, max(x - r, 0):x + r + 1]
+
+
+# --- cameras ---------------------------------------------------------------------------------
+
+def test_camera_matrices_are_pybullets():
+    eye = yaw_pitch_eye([0.3, -0.2, 1.1], 4.0, 35.0, -30.0)
+    ours = look_at(eye, [0.3, -0.2, 1.1], [0, 0, 1])
+    theirs = np.array(p.computeViewMatrixFromYawPitchRoll([0.3, -0.2, 1.1], 4.0, 35.0, -30.0,
+                                                          0.0, 2)).reshape(4, 4).T
+    assert np.allclose(ours, theirs, atol=1e-5)
+    theirs = np.array(p.computeProjectionMatrixFOV(40.0, 1.5, 0.05, 30.0)).reshape(4, 4).T
+    assert np.allclose(perspective(40.0, 1.5, 0.05, 30.0), theirs, atol=1e-5)
+
+
+# --- geometry of the overlays and of the projection ----------------------------------------
+
+def test_agent_colours_appear_where_the_cameras_project_them(world, renderer):
+    pos = np.array([[0.8, 0.1, 1.2], [-0.6, 0.5, 2.0], [0.0, -0.7, 0.7]])
+    colors = agent_colors(3)
+    hues = rgb_to_hsv(colors[:, :3])[:, 0]
+    ids = world.add_marker_bodies(pos, 0.1, colors)
+    with FrameRenderer(world.client, ids, colors, circle_curve(), size=(640, 400),
+                       renderer=renderer) as fr:
+        assert fr.backend.name == renderer
+        frame = fr.render(0.0, pos, 1.0)
+        for view in fr.views.values():
+            raw, _ = fr.render_view(view.camera)
+            xy, _, inside = view.camera.project(pos)
+            assert inside.all()
+            offset = np.array([view.x0_px, view.y0_px])
+            for k in range(3):
+                # PyBullet drew body k where our matrices put it (not another agent)...
+                assert hue_fraction(patch(raw, xy[k]), hues[k]) > 0.8, (view.name, k)
+                for j in set(range(3)) - {k}:
+                    assert hue_fraction(patch(raw, xy[k]), hues[j]) < 0.05
+                # ...and the composed frame keeps it there, in its own half.
+                assert hue_fraction(patch(frame, xy[k] + offset), hues[k]) > 0.5, (view.name, k)
+
+
+# --- particles and the depth buffer ------------------------------------------------------------
+
+def _particle_pixels(fr, pos, particles):
+    """Pixels of the perspective view changed by drawing ``particles``."""
+    w = fr.views["perspective"].camera.width_px
+    without = fr.render(0.0, pos, 1.0)[:, :w].astype(int)
+    with_ = fr.render(0.0, pos, 1.0, particles)[:, :w].astype(int)
+    return np.argwhere(np.abs(with_ - without).sum(axis=-1) > 0)       # (row, col)
+
+
+def test_particles_show_below_the_body_and_hide_behind_it(world, renderer):
+    pos = np.array([[0.0, 0.0, 1.5]])
+    ids = world.add_marker_bodies(pos, 0.12, agent_colors(1))
+    rng = np.random.default_rng(0)
+    with FrameRenderer(world.client, ids, agent_colors(1), circle_curve(), size=(640, 400),
+                       renderer=renderer) as fr:
+        cam = fr.perspective_camera
+        fr.render(0.0, pos, 1.0)                                          # trail warm-up
+        xy, _, _ = cam.project(pos)
+        body_x, body_y = xy[0]
+
+        below = rng.uniform([-0.08, -0.08, 0.6], [0.08, 0.08, 1.3], size=(2000, 3))
+        pix = _particle_pixels(fr, pos, below)
+        assert len(pix) > 200
+        assert pix[:, 0].min() > body_y                # every particle pixel below the body
+        assert np.abs(pix[:, 1] - body_x).max() < 60
+
+        # A cluster on the line of sight, just behind the sphere: hidden by the depth test.
+        ray = (pos[0] - cam.eye_m) / np.linalg.norm(pos[0] - cam.eye_m)
+        along = rng.uniform(0.25, 0.4, size=(300, 1))
+        cluster = rng.uniform(-0.02, 0.02, size=(300, 3))
+        assert len(_particle_pixels(fr, pos, pos[0] + along * ray + cluster)) == 0
+        # The same cluster on the camera's side of the sphere is drawn.
+        assert len(_particle_pixels(fr, pos, pos[0] - along * ray + cluster)) > 50
+
+
+# --- back-ends -------------------------------------------------------------------------------
+
+def test_auto_falls_back_to_tiny_when_egl_load_is_forced_to_fail(monkeypatch, capsys, world):
+    monkeypatch.setenv(FORCE_EGL_FAIL_ENV, "1")
+    with pytest.raises(RenderBackendError, match="forced"):
+        open_render_client("egl")
+    ids = world.add_marker_bodies(np.array([[0.0, 0.0, 1.5]]), 0.2, agent_colors(1))
+    with FrameRenderer(world.client, ids, agent_colors(1), circle_curve(), size=(320, 240),
+                       renderer="auto") as fr:
+        assert fr.backend.name == "tiny" and fr.backend.plugin_id is None
+        assert fr.render(0.0, [[0.0, 0.0, 1.5]], 1.0).std() > 10
+    lines = [ln for ln in capsys.readouterr().err.splitlines() if "bullet_swarm.render" in ln]
+    assert len(lines) == 1 and "falling back to TinyRenderer" in lines[0]
+
+
+def test_egl_loads_and_only_one_egl_client_is_open_at_a_time(capsys):
+    require_egl()
+    with open_render_client("egl") as first:
+        assert first.name == "egl" and first.plugin_id >= 0
+        with pytest.raises(RenderBackendError, match="already open"):
+            open_render_client("egl")
+        with open_render_client("auto") as second:
+            assert second.name == "tiny"
+    assert "falling back to TinyRenderer" in capsys.readouterr().err
+    with open_render_client("auto") as again:               # the slot is free again
+        assert again.name == "egl"
+
+
+def test_mirror_reproduces_the_worlds_geometry(world):
+    """The render client's copies give the same depth image as rendering the world's own
+    client (TinyRenderer both), including a multi-shape URDF body at a tilted attitude."""
+    world.add_marker_bodies(np.array([[0.3, 0.2, 1.0], [-0.4, -0.1, 1.4]]), 0.1, agent_colors(2))
+    if CRAZYFLIE_URDF.exists():
+        p.loadURDF(str(CRAZYFLIE_URDF), [0.0, -0.3, 1.2],
+                   p.getQuaternionFromEuler([0.4, -0.3, 1.0]), globalScaling=4.0,
+                   physicsClientId=world.client)
+    view = p.computeViewMatrix([2.0, -2.5, 2.5], [0.0, 0.0, 1.1], [0, 0, 1])
+    proj = p.computeProjectionMatrixFOV(35.0, 4 / 3, 0.05, 20.0)
+    direct = np.asarray(p.getCameraImage(160, 120, view, proj, renderer=p.ER_TINY_RENDERER,
+                                         physicsClientId=world.client)[3]).reshape(120, 160)
+    with open_render_client("tiny") as rc:
+        rc.sync(world.client)
+        _, mirrored = rc.capture(160, 120, view, proj)
+    assert rc.skipped_shapes == 0
+    assert np.abs(mirrored - direct).max() < 1e-6
+    assert (direct < 0.999).mean() > 0.5                     # there is something to compare
+
+
+# --- video -----------------------------------------------------------------------------------
+
+def test_video_round_trip_has_the_frames_and_they_move(world, tmp_path):
+    colors = agent_colors(3)
+    start = np.array([[1.0, 0.0, 1.5], [-0.5, 0.8, 1.5], [-0.5, -0.8, 1.5]])
+    ids = world.add_marker_bodies(start, 0.12, colors)
+    path = tmp_path / "run.mp4"
+    n_frames = 24
+    with FrameRenderer(world.client, ids, colors, circle_curve(), size=(320, 240),
+                       renderer="tiny") as fr, VideoWriter(path, fps=30) as video:
+        for k in range(n_frames):
+            a = 2 * np.pi * k / n_frames
+            rot = np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]])
+            pos = start @ rot.T
+            world.set_positions(ids, pos)
+            video.write(fr.render(k / 30, pos, 1.0))
+    assert video.frames_written == n_frames
+    reader = iio.get_reader(path, "ffmpeg")
+    frames = [f for f in reader]
+    reader.close()
+    assert abs(len(frames) - n_frames) <= 1
+    assert frames[0].shape == (240, 320, 3)
+    assert all(f.std() > 20 for f in frames)                             # not blank
+    assert np.abs(frames[-1].astype(int) - frames[len(frames) // 2]).mean() > 1.0
+
+
+def test_video_writer_pads_odd_sizes_and_checks_frames(tmp_path):
+    path = tmp_path / "odd.mp4"
+    rng = np.random.default_rng(1)
+    video = VideoWriter(path, fps=10)
+    for _ in range(3):
+        video.write(rng.integers(0, 255, (49, 65, 3), dtype=np.uint8))
+    with pytest.raises(ValueError, match="differs"):
+        video.write(np.zeros((50, 66, 3), np.uint8))
+    video.close()
+    video.close()                                                           # idempotent
+    with pytest.raises(ValueError, match="closed"):
+        video.write(np.zeros((49, 65, 3), np.uint8))
+    reader = iio.get_reader(path, "ffmpeg")
+    assert reader.get_meta_data()["size"] == (66, 50)
+    assert reader.count_frames() == 3
+    reader.close()
+
+
+def test_video_of_an_interrupted_process_plays(tmp_path):
+    path = tmp_path / "interrupted.mp4"
+    script = textwrap.dedent(f"""
+        import sys, numpy as np
+        from bullet_swarm.render import VideoWriter
+        writer = VideoWriter({str(path)!r}, fps=30)
+        k = 0
+        try:
+            while True:
+                frame = np.zeros((240, 320, 3), np.uint8)
+                frame[:, (4 * k) % 320] = 255
+                writer.write(frame)
+                k += 1
+                if k == 10:
+                    print("writing", flush=True)
+        except KeyboardInterrupt:
+            writer.close()
+            print("closed", k, flush=True)
+    """)
+    proc = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, text=True)
+    try:
+        assert proc.stdout.readline().strip() == "writing"
+        proc.send_signal(signal.SIGINT)
+        out, _ = proc.communicate(timeout=30)
+    finally:
+        proc.kill()
+    assert proc.returncode == 0 and out.startswith("closed")
+    reader = iio.get_reader(path, "ffmpeg")
+    n = reader.count_frames()
+    first = reader.get_data(0)
+    reader.close()
+    assert n >= 1 and first.shape == (240, 320, 3)
+
+
+# --- plots -----------------------------------------------------------------------------------
+
+def test_plot_run_writes_non_empty_pngs(tmp_path):
+    from PIL import Image
+
+    t = np.linspace(0.0, 20.0, 201)
+    s = np.linspace(0, 2 * np.pi, 4, endpoint=False)[None, :] + 0.3 * t[:, None]
+    positions = np.stack([np.cos(s), np.sin(s), 1.5 + 0.1 * np.sin(3 * s)], axis=-1)
+    positions[:, 1] = positions[:, 0] + [0.05, 0.0, 0.3]         # two agents nearly stacked
+    log = {"t_s": t, "positions_m": positions,
+           "curve_distance_m": np.abs(0.1 * np.sin(3 * s))}
+    paths = plot_run(log, circle_curve(), tmp_path / "plots", footprint_sum_m=0.132)
+    assert len(paths) == 4 and len({p_.name for p_ in paths}) == 4
+    for path in paths:
+        assert path.exists() and path.stat().st_size > 5_000
+        img = np.asarray(Image.open(path).convert("RGB"))
+        assert img.std() > 5                                      # something is drawn
