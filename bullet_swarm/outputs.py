@@ -1,7 +1,8 @@
 """Writing a run's folder: scenario as run, trajectory log, summary, video and plots.
 
-Owns the file names and the order of writing: the scenario first (so even a crashed run says
-what it was), then, when the loop ends for any reason, the log and the summary.
+Owns the file names, the video recorder that watches the loop, and the order of writing: the
+scenario first (so even a crashed run says what it was), the video while the run goes, then,
+when the loop ends for any reason (Ctrl-C included), the log, the summary and the plots.
 """
 
 from __future__ import annotations
@@ -9,8 +10,11 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import numpy as np
+
 from . import scenario as scenario_mod
-from .sim import SimResult, simulate
+from .curves import sample_curve
+from .sim import SimResult, TickInfo, simulate
 
 SCENARIO_FILE = "scenario.json"
 LOG_FILE = "trajectory.npz"
@@ -18,26 +22,75 @@ SUMMARY_FILE = "summary.json"
 VIDEO_FILE = "video.mp4"
 
 
-def _write_json(path: Path, data) -> None:
+def write_json(path: Path, data) -> None:
+    """Write through a temporary file and a rename, so a reader never sees half a file."""
     tmp = path.with_name(path.name + ".tmp")
     tmp.write_text(json.dumps(data, indent=2, default=float) + "\n")
     tmp.replace(path)
 
 
-def run_and_save(sc, out_dir: Path, *, progress: bool = True) -> SimResult:
+def save_log(path: Path, log: dict) -> None:
+    tmp = path.with_name(path.name + ".tmp.npz")
+    np.savez_compressed(tmp, **log)
+    tmp.replace(path)
+
+
+class VideoRecorder:
+    """Renders a frame every 1/fps simulated seconds (the latest tick's state) into an MP4."""
+
+    def __init__(self, sc, world, fleet, colors, path: Path):
+        from .render import FrameRenderer, VideoWriter
+
+        v = sc.video
+        self.period_s = 1.0 / v.fps
+        self.next_t = 0.0
+        self.renderer = FrameRenderer(
+            world.client, fleet.body_ids, colors, sample_curve(sc.make_curve(), 0.0),
+            size=tuple(v.size), renderer=v.renderer,
+            camera_target_m=v.camera_target_m or None,
+            camera_distance_m=v.camera_distance_m or None, camera_yaw_deg=v.camera_yaw_deg,
+            camera_pitch_deg=v.camera_pitch_deg,
+            footprint_sum_m=2 * sc.agents.footprint_radius_m)
+        self.writer = VideoWriter(path, fps=v.fps)
+        self.frames = 0
+
+    def __call__(self, info: TickInfo) -> None:
+        while self.next_t <= info.t_s + 1e-9:
+            self.writer.write(self.renderer.render(info.t_s, info.positions_m,
+                                                   info.min_horizontal_distance_m,
+                                                   info.particles_m))
+            self.frames += 1
+            self.next_t += self.period_s
+
+    def close(self) -> None:
+        self.writer.close()
+        self.renderer.close()
+
+
+def run_and_save(sc, out_dir: Path, *, progress: bool = True, plots: bool = True) -> SimResult:
     """Simulate ``sc`` and write everything into ``out_dir`` (which must exist)."""
     out_dir = Path(out_dir)
-    _write_json(out_dir / SCENARIO_FILE, {"source": sc.source, **scenario_mod.to_dict(sc)})
-    result = simulate(sc, progress=progress)
-    result.log_path = None
-    from .log import TrajectoryLog  # noqa: F401  (log arrays are already plain)
-    import numpy as np
-    tmp = out_dir / (LOG_FILE + ".tmp.npz")
-    np.savez_compressed(tmp, **result.log)
-    tmp.replace(out_dir / LOG_FILE)
-    summary = dict(result.summary)
-    summary.update({"scenario": sc.name, "avoidance": sc.avoidance.method, "model": sc.model,
-                    "seed": sc.seed, "solver": sc.mpc.solver})
+    write_json(out_dir / SCENARIO_FILE, {"source": sc.source, **scenario_mod.to_dict(sc)})
+    recorders: list[VideoRecorder] = []
+
+    def observers(world, fleet, colors):
+        if not sc.video.enabled:
+            return []
+        recorders.append(VideoRecorder(sc, world, fleet, colors, out_dir / VIDEO_FILE))
+        return recorders
+
+    result = simulate(sc, progress=progress, observers=observers)
+    save_log(out_dir / LOG_FILE, result.log)
+    summary = {"scenario": sc.name, "avoidance": sc.avoidance.method, "model": sc.model,
+               "seed": sc.seed, "solver": sc.mpc.solver, **result.summary}
+    if recorders:
+        summary["video_frames"] = recorders[0].frames
+        summary["video"] = VIDEO_FILE
+    if plots and len(result.log["t_s"]) > 1:
+        from .plots import plot_run
+        written = plot_run(result.log, sample_curve(sc.make_curve(), 0.0), out_dir,
+                           2 * sc.agents.footprint_radius_m)
+        summary["plots"] = [Path(w).name for w in written]
     result.summary = summary
-    _write_json(out_dir / SUMMARY_FILE, summary)
+    write_json(out_dir / SUMMARY_FILE, summary)
     return result

@@ -18,13 +18,13 @@ from pathlib import Path
 import numpy as np
 
 from .curves import CURVE_KINDS
+from .render.backend import RENDERERS
 
 SCENARIO_DIR = Path(__file__).resolve().parent.parent / "scenarios"
 AVOIDANCE_METHODS = ("orca2d", "orca3d", "none")
 MODELS = ("point-mass", "quadrotor")
 QP_SOLVERS = ("daqp", "qpoases", "osqp", "qrqp", "proxqp", "piqp", "highs")
 SOLVERS = QP_SOLVERS + ("ipopt",)
-RENDERERS = ("auto", "egl", "tiny")
 
 
 class ScenarioError(Exception):
@@ -115,7 +115,7 @@ class VideoConfig:
     enabled: bool = _opt(True, "write an MP4 of the run")
     fps: int = _opt(30, "frames per simulated second", lo=1, hi=240)
     size: list[int] = _opt([1280, 480], "[width, height] of the whole frame (two views side "
-                           "by side), pixels", lo=16, hi=8192, length=2)
+                           "by side), pixels", lo=64, hi=8192, length=2)
     renderer: str = _opt("auto", "off-screen renderer", choices=RENDERERS)
     camera_target_m: list[float] = _opt([], "perspective camera target [x, y, z], m; empty: "
                                         "framed automatically")

@@ -42,6 +42,7 @@ class TickInfo:
     positions_m: np.ndarray
     velocities_mps: np.ndarray
     min_horizontal_distance_m: float
+    particles_m: np.ndarray | None = None  # air particles alive, (P, 3), when downwash is on
 
 
 @dataclass
@@ -95,9 +96,21 @@ def _model_row(fleet) -> dict:
             "rotor_thrusts_N": fleet.rotor_thrusts_N()}
 
 
+class Observer(Protocol):
+    """Something that watches the run (the video): called after every tick, closed at the end."""
+
+    def __call__(self, info: TickInfo) -> None: ...
+    def close(self) -> None: ...
+
+
 def simulate(sc: Scenario, *, progress: bool = True,
-             observers: tuple[Callable[[TickInfo], None], ...] = ()) -> SimResult:
-    """Run the scenario for its duration. Ctrl-C stops it cleanly: the ticks done are kept."""
+             observers: Callable[[World, Fleet, np.ndarray], list[Observer]] | None = None
+             ) -> SimResult:
+    """Run the scenario for its duration. Ctrl-C stops it cleanly: the ticks done are kept.
+
+    ``observers(world, fleet, colors)`` builds the observers once the bodies exist; they are
+    closed however the loop ends (so a video file is always finalised).
+    """
     curve = sc.make_curve()
     n, dt = sc.agents.count, sc.mpc.T_s
     n_ticks = int(round(sc.duration_s / dt))
@@ -114,9 +127,13 @@ def simulate(sc: Scenario, *, progress: bool = True,
         from tqdm import tqdm
         bar = tqdm(total=n_ticks, unit="tick", desc=sc.name, dynamic_ncols=True, leave=True)
     wall0 = time.perf_counter()
+    watchers: list[Observer] = []
     with World(physics_hz=sc.physics_hz) as world:
-        fleet = make_fleet(sc, world, agent_colors(n))
+        colors = agent_colors(n)
+        fleet = make_fleet(sc, world, colors)
         try:
+            if observers is not None:
+                watchers = observers(world, fleet, colors)
             for tick in range(n_ticks):
                 t = tick * dt
                 p, v = fleet.state()
@@ -146,10 +163,11 @@ def simulate(sc: Scenario, *, progress: bool = True,
                            neighbours=[len(x) for x in nbrs], **model_row)
                 for pair in fleet.contacts():
                     contacts.append((t + dt, *pair))
-                if observers:
-                    info = TickInfo(t + dt, *fleet.state(), float(
-                        metrics.min_horizontal_distance_series(fleet.state()[0][None])[0]))
-                    for obs in observers:
+                if watchers:
+                    p_next, v_next = fleet.state()
+                    info = TickInfo(t + dt, p_next, v_next, float(
+                        metrics.min_horizontal_distance_series(p_next[None])[0]))
+                    for obs in watchers:
                         obs(info)
                 if bar is not None:
                     bar.update(1)
@@ -158,6 +176,11 @@ def simulate(sc: Scenario, *, progress: bool = True,
         finally:
             if bar is not None:
                 bar.close()
+            for obs in watchers:
+                try:
+                    obs.close()
+                except KeyboardInterrupt:  # a second Ctrl-C while finalising: finish anyway
+                    obs.close()
     arrays = log.arrays()
     summary = metrics.summarise(arrays, sc.agents.footprint_radius_m, dt)
     summary["interrupted"] = interrupted
