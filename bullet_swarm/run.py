@@ -38,8 +38,21 @@ def parse_args(argv=None) -> argparse.Namespace:
     ap.add_argument("--out", type=Path, help="run folder (default: videos/<scenario>-seed<seed>-"
                     "<time>); an existing non-empty folder is never overwritten: a suffix is added")
     ap.add_argument("--no-video", action="store_true", help="do not render a video")
+    ap.add_argument("--renderer", choices=scenario_mod.RENDERERS,
+                    help="off-screen renderer: egl (OpenGL through EGL), tiny (PyBullet's "
+                    "software TinyRenderer), auto (EGL if it loads)")
+    ap.add_argument("--fps", type=int, help="video frames per simulated second")
+    ap.add_argument("--size", type=_size, metavar="WxH", help="video frame size, e.g. 1280x480")
     ap.add_argument("--quiet", action="store_true", help="no progress bar or summary table")
     return ap.parse_args(argv)
+
+
+def _size(text: str) -> list[int]:
+    try:
+        w, h = (int(x) for x in text.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--size {text!r}: expected WIDTHxHEIGHT, e.g. 1280x480")
+    return [w, h]
 
 
 def new_run_dir(requested: Path | None, sc) -> Path:
@@ -90,7 +103,8 @@ def main(argv=None) -> int:
         sc = scenario_mod.with_overrides(sc, **{
             "duration_s": args.duration, "avoidance.method": args.avoidance,
             "seed": args.seed, "mpc.solver": args.solver, "model": args.model,
-            "video.enabled": False if args.no_video else None})
+            "video.enabled": False if args.no_video else None,
+            "video.renderer": args.renderer, "video.fps": args.fps, "video.size": args.size})
     except ScenarioError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
