@@ -1,0 +1,143 @@
+"""Command line: ``python -m bullet_swarm.compare SCENARIO --avoidance orca2d orca3d none``.
+
+Runs one scenario once per avoidance method (same seed, same everything else), each into its
+own run folder with its own video, then writes one comparison table (``comparison.md`` and
+``comparison.csv``) and one set of plots. Every number in the table is read from the runs'
+``summary.json``, so the table and the runs cannot disagree.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import sys
+import time
+from pathlib import Path
+
+from . import scenario as scenario_mod
+from .run import DEFAULT_OUT_ROOT, EXIT_BAD_INPUT, EXIT_INTERRUPTED, new_run_dir
+from .scenario import ScenarioError
+
+# (summary key, column title, scale, format): the table's columns, in order.
+COLUMNS = [
+    ("min_horizontal_distance_m", "min horizontal distance (m)", 1.0, "{:.3f}"),
+    ("vertical_overlap_time_s", "vertical-overlap time (s)", 1.0, "{:.2f}"),
+    ("contacts", "contacts (ticks)", 1.0, "{:d}"),
+    ("min_distance_3d_m", "min 3D distance (m)", 1.0, "{:.3f}"),
+    ("downwash_impulse_total_Ns", "downwash impulse received (mN·s)", 1e3, "{:.2f}"),
+    ("downwash_hit_time_s", "time under downwash (s)", 1.0, "{:.2f}"),
+    ("downwash_altitude_loss_max_m", "worst altitude loss under downwash (cm)", 1e2, "{:.1f}"),
+    ("path_error_mean_m", "path error mean (cm)", 1e2, "{:.1f}"),
+    ("path_error_p95_m", "path error p95 (cm)", 1e2, "{:.1f}"),
+    ("slack_activations", "slack activations", 1.0, "{:d}"),
+    ("solve_time_median_s", "MPC solve median (ms)", 1e3, "{:.3f}"),
+]
+
+
+def cell(summary: dict, key: str, scale: float, fmt: str) -> str:
+    """One table cell from a run's summary ("-" where the run has no such metric)."""
+    value = summary.get(key)
+    if value is None:
+        return "-"
+    return fmt.format(int(value)) if fmt == "{:d}" else fmt.format(value * scale)
+
+
+def table_rows(summaries: dict[str, dict]) -> list[list[str]]:
+    return [[method] + [cell(s, k, sc, f) for k, _, sc, f in COLUMNS]
+            for method, s in summaries.items()]
+
+
+def write_tables(summaries: dict[str, dict], out_dir: Path, title: str) -> tuple[Path, Path]:
+    header = ["avoidance"] + [c[1] for c in COLUMNS]
+    rows = table_rows(summaries)
+    md = out_dir / "comparison.md"
+    lines = [f"# {title}", "", "| " + " | ".join(header) + " |",
+             "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(r) + " |" for r in rows]
+    md.write_text("\n".join(lines) + "\n")
+    csv_path = out_dir / "comparison.csv"
+    with open(csv_path, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["avoidance"] + [c[0] for c in COLUMNS])
+        for method, s in summaries.items():
+            w.writerow([method] + [s.get(k) for k, *_ in COLUMNS])
+    return md, csv_path
+
+
+def plot_comparison(logs: dict[str, dict], threshold_m: float, out_dir: Path) -> list[Path]:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from .metrics import min_horizontal_distance_series
+
+    paths = []
+    fig, ax = plt.subplots(figsize=(8, 3.5))
+    for method, log in logs.items():
+        ax.plot(log["t_s"], min_horizontal_distance_series(log["positions_m"]), label=method)
+    ax.axhline(threshold_m, color="k", ls="--", lw=1, label="overlap threshold")
+    ax.set(xlabel="time (s)", ylabel="min horizontal distance (m)", ylim=(0, None))
+    ax.legend()
+    fig.tight_layout()
+    paths.append(out_dir / "compare_min_horizontal_distance.png")
+    fig.savefig(paths[-1], dpi=120)
+    plt.close(fig)
+    fig, ax = plt.subplots(figsize=(8, 3.5))
+    for method, log in logs.items():
+        ax.plot(log["t_s"], log["curve_distance_m"].mean(axis=1), label=method)
+    ax.set(xlabel="time (s)", ylabel="mean distance to the curve (m)", ylim=(0, None))
+    ax.legend()
+    fig.tight_layout()
+    paths.append(out_dir / "compare_curve_distance.png")
+    fig.savefig(paths[-1], dpi=120)
+    plt.close(fig)
+    return paths
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m bullet_swarm.compare",
+                                 description="Run one scenario with several avoidance methods.")
+    ap.add_argument("scenario")
+    ap.add_argument("--avoidance", nargs="+", default=list(scenario_mod.AVOIDANCE_METHODS),
+                    choices=scenario_mod.AVOIDANCE_METHODS)
+    ap.add_argument("--duration", type=float)
+    ap.add_argument("--seed", type=int)
+    ap.add_argument("--model", choices=scenario_mod.MODELS)
+    ap.add_argument("--out", type=Path, help="comparison folder (default: videos/compare-...)")
+    ap.add_argument("--no-video", action="store_true")
+    ap.add_argument("--quiet", action="store_true")
+    args = ap.parse_args(argv)
+    try:
+        base = scenario_mod.load(args.scenario)
+        variants = {m: scenario_mod.with_overrides(base, **{
+            "avoidance.method": m, "duration_s": args.duration, "seed": args.seed,
+            "model": args.model, "video.enabled": False if args.no_video else None})
+            for m in args.avoidance}
+    except ScenarioError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    from .outputs import run_and_save
+
+    seed = base.seed if args.seed is None else args.seed
+    default = DEFAULT_OUT_ROOT / f"compare-{base.name}-seed{seed}-{time.strftime('%Y%m%d-%H%M%S')}"
+    out_dir = new_run_dir(args.out or default, base)
+    summaries, logs = {}, {}
+    for method, sc in variants.items():
+        run_dir = out_dir / method
+        run_dir.mkdir()
+        result = run_and_save(sc, run_dir, progress=not args.quiet)
+        summaries[method], logs[method] = result.summary, result.log
+        if result.interrupted:
+            break
+    md, _ = write_tables(summaries, out_dir,
+                         f"{base.name}: avoidance methods compared (seed {seed})")
+    plot_comparison(logs, 2 * base.agents.footprint_radius_m, out_dir)
+    if not args.quiet:
+        print(md.read_text())
+        print(f"outputs in {out_dir}")
+    interrupted = any(s.get("interrupted") for s in summaries.values())
+    return EXIT_INTERRUPTED if interrupted else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
