@@ -18,13 +18,15 @@ from pathlib import Path
 import numpy as np
 
 from .curves import CURVE_KINDS
-from .render.backend import RENDERERS
 
 SCENARIO_DIR = Path(__file__).resolve().parent.parent / "scenarios"
 AVOIDANCE_METHODS = ("orca2d", "orca3d", "none")
 MODELS = ("point-mass", "quadrotor")
 QP_SOLVERS = ("daqp", "qpoases", "osqp", "qrqp", "proxqp", "piqp", "highs")
 SOLVERS = QP_SOLVERS + ("ipopt",)
+# The renderer names of render.backend.RENDERERS (a test keeps them equal): not imported from
+# there, because that imports pybullet, which prints a banner before any scenario error.
+RENDERERS = ("auto", "egl", "tiny")
 
 
 class ScenarioError(Exception):

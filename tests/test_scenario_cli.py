@@ -110,3 +110,8 @@ def test_overrides_are_validated_and_applied():
 def test_every_shipped_scenario_loads(path):
     sc = scenario.load(path)
     assert sc.agents.count == len(sc.start_positions())
+
+
+def test_scenario_renderer_names_are_the_backends():
+    from bullet_swarm.render.backend import RENDERERS
+    assert set(scenario.RENDERERS) == set(RENDERERS)
