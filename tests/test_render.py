@@ -172,6 +172,82 @@ def test_egl_loads_and_only_one_egl_client_is_open_at_a_time(capsys):
         assert again.name == "egl"
 
 
+def test_egl_plugin_draws_no_shadow_map_when_its_switch_is_in_the_symbol_table():
+    """The plugin's per-image 4096² shadow-map pass is switched off through its global
+    ``useShadowMap`` (see backend's notes) whenever the library's symbol table names it."""
+    require_egl()
+    from bullet_swarm.render.backend import _egl_plugin_path, _elf_object_symbol
+    symbol = _elf_object_symbol(_egl_plugin_path(), b"useShadowMap")
+    with open_render_client("egl") as rc:
+        if symbol is None:
+            assert rc.shadow_map
+        else:
+            assert symbol[1] == 1 and not rc.shadow_map
+        vis = p.createVisualShape(p.GEOM_SPHERE, radius=0.4, rgbaColor=[1, 0, 0, 1],
+                                  physicsClientId=rc.client)
+        p.createMultiBody(0.0, -1, vis, [0, 0, 1], physicsClientId=rc.client)
+        view = p.computeViewMatrix([2.0, -2.0, 2.0], [0, 0, 1], [0, 0, 1])
+        proj = p.computeProjectionMatrixFOV(40.0, 4 / 3, 0.05, 20.0)
+        rgb, depth = rc.capture(160, 120, view, proj)
+        red = (rgb[..., 0] > 150) & (rgb[..., 1] < 60) & (rgb[..., 2] < 60)
+        assert 0.02 < red.mean() < 0.5                        # the sphere, lit and red
+        assert np.array_equal(red, depth < 0.999)             # where the depth says it is
+
+
+def test_capture_draws_an_unchanged_scene_once(world):
+    """A frame rate above the control rate repeats a tick's state: the back-end draws it once
+    and hands out the same image until something moves."""
+    ids = world.add_marker_bodies(np.array([[0.0, 0.0, 1.0]]), 0.2, agent_colors(1))
+    view = p.computeViewMatrix([2.0, -2.0, 2.0], [0, 0, 1], [0, 0, 1])
+    proj = p.computeProjectionMatrixFOV(40.0, 4 / 3, 0.05, 20.0)
+    with open_render_client("tiny") as rc:
+        rc.sync(world.client)
+        first = rc.capture(160, 120, view, proj)
+        rc.sync(world.client)
+        again = rc.capture(160, 120, view, proj)
+        assert rc.images_drawn == 1 and again[0] is first[0] and again[1] is first[1]
+        assert not first[0].flags.writeable
+        other = rc.capture(160, 120, p.computeViewMatrix([0, -3, 1], [0, 0, 1], [0, 0, 1]),
+                           proj)
+        assert rc.images_drawn == 2 and not np.array_equal(other[1], first[1])
+        world.set_positions(ids, np.array([[0.4, 0.0, 1.0]]))
+        rc.sync(world.client)
+        moved = rc.capture(160, 120, view, proj)
+        assert rc.images_drawn == 3 and not np.array_equal(moved[1], first[1])
+        world.set_positions(ids, np.array([[0.0, 0.0, 1.0]]))
+        rc.sync(world.client)
+        back = rc.capture(160, 120, view, proj)
+        assert rc.images_drawn == 4 and np.array_equal(back[1], first[1])
+        assert np.array_equal(back[0], first[0])
+
+
+def test_fixed_line_draws_exactly_what_the_segment_drawer_draws():
+    """The reference curve's pixels are found once per camera (nearest sample per pixel): for
+    any depth buffer the result is pixel for pixel that of sampling every frame."""
+    from bullet_swarm.render.camera import perspective_camera
+    from bullet_swarm.render.frame import _draw_fixed_line, _draw_segments, _fixed_line
+
+    rng = np.random.default_rng(3)
+    curve = circle_curve(1.0, 1.5, 90) + rng.normal(0.0, 0.05, (90, 3))
+    a, b = curve, np.roll(curve, -1, axis=0)
+    cam = perspective_camera(curve[:60], 320, 240)             # part of the curve is outside
+    for size in (2, 3):
+        line = _fixed_line(cam, a, b, size)
+        for trial in range(4):
+            near = cam.depth_buffer_value(np.linalg.norm(cam.eye_m - [0, 0, 1.5]) - 0.3)
+            depth = np.full((240, 320), 1.0 - 1e-6, np.float32)
+            for _ in range(6):                                  # a few near occluders
+                x, y = rng.integers(0, 300), rng.integers(0, 220)
+                depth[y:y + rng.integers(5, 60), x:x + rng.integers(5, 60)] = near
+            if trial == 3:
+                depth[:] = rng.uniform(near, 1.0, depth.shape)
+            expected = np.zeros((240, 320, 3), np.uint8)
+            got = np.zeros((240, 320, 3), np.uint8)
+            _draw_segments(expected, cam, depth, a, b, [200, 10, 10], size)
+            _draw_fixed_line(got, cam, depth, line, [200, 10, 10])
+            assert expected.any() and np.array_equal(got, expected), (size, trial)
+
+
 def test_mirror_reproduces_the_worlds_geometry(world):
     """The render client's copies give the same depth image as rendering the world's own
     client (TinyRenderer both), including a multi-shape URDF body at a tilted attitude."""

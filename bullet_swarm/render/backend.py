@@ -24,6 +24,19 @@ Facts about the EGL plugin this module is built around (PyBullet 3.2.7, Mesa 22.
   time: a second ``"egl"`` request raises, a second ``"auto"`` falls back to TinyRenderer.
 - With the plugin loaded, ``getCameraImage`` renders through it whatever ``renderer`` flag is
   passed; TinyRenderer needs its own client without the plugin.
+- The plugin's renderer draws a 4096×4096 shadow map before every image, whatever
+  ``getCameraImage``'s ``shadow`` argument says (the plugin ignores it; ``COV_ENABLE_SHADOWS``
+  does not reach it in a DIRECT client). On llvmpipe clearing that 16-bit depth texture alone
+  costs some 20 ms an image, whatever the image size (measured: 64×48 px took 21 ms, 640×480
+  32 ms). The switch is a global ``bool useShadowMap`` in the plugin's library, listed in its
+  symbol table: :func:`_disable_shadow_map` sets it to false once the plugin is loaded (after
+  checking that the address lies in the library's writable data and holds ``true``), which
+  takes images to 2 ms and 11 ms. Without the shadow pass the plugin shades with plain diffuse
+  light (no cast shadows, no specular highlight), which the frames do not need: the ground and
+  the agents' drop shadows are drawn by :mod:`.frame`. If the symbol cannot be found (a
+  stripped build) the plugin keeps its shadow map: slower, otherwise the same.
+- The plugin's default framebuffer has a 16-bit depth buffer (steps of 2⁻¹⁶ in the values
+  ``getCameraImage`` returns); :mod:`.frame`'s occlusion tolerances allow for it.
 
 Set the environment variable ``BULLET_SWARM_FORCE_EGL_FAIL=1`` to make the EGL load fail as if
 ``loadPlugin`` had returned −1 (for tests of the fallback).
@@ -36,6 +49,7 @@ import ctypes
 import functools
 import importlib.util
 import os
+import struct
 import subprocess
 import sys
 from dataclasses import dataclass, field
@@ -105,8 +119,97 @@ def _probe_egl(plugin_path: str) -> str | None:
     return f"the plugin exits its process (code {run.returncode}: {tail})"
 
 
-def _load_egl(client: int) -> int:
-    """Load the EGL plugin into ``client``; its id, or raise RenderBackendError saying why not."""
+def _elf_object_symbol(path: str, name: bytes) -> tuple[int, int] | None:
+    """(value, size) of the data object ``name`` in the symbol tables of a 64-bit little-endian
+    ELF file, or None."""
+    try:
+        with open(path, "rb") as f:
+            data = f.read()
+        if data[:4] != b"\x7fELF" or data[4] != 2 or data[5] != 1:
+            return None
+        shoff, = struct.unpack_from("<Q", data, 0x28)
+        shentsize, shnum = struct.unpack_from("<HH", data, 0x3A)
+        sections = [struct.unpack_from("<IIQQQQIIQQ", data, shoff + i * shentsize)
+                    for i in range(shnum)]
+        for _, sh_type, _, _, offset, size, link, _, _, entsize in sections:
+            if sh_type not in (2, 11) or entsize < 24:          # SHT_SYMTAB, SHT_DYNSYM
+                continue
+            strings = sections[link][4]
+            for k in range(size // entsize):
+                st_name, st_info, _, shndx, value, sym_size = struct.unpack_from(
+                    "<IBBHQQ", data, offset + k * entsize)
+                if (st_info & 0xF) != 1 or shndx == 0:          # STT_OBJECT, defined
+                    continue
+                start = strings + st_name
+                if data[start:start + len(name) + 1] == name + b"\0":
+                    return value, sym_size
+    except (OSError, struct.error, IndexError):
+        return None
+    return None
+
+
+def _load_bias(path: str) -> int | None:
+    """Where the already loaded shared library ``path`` is mapped (its link map's ``l_addr``);
+    None if it is not loaded. The handle taken to ask is released again."""
+    libc = ctypes.CDLL(None)
+    libc.dlopen.restype = ctypes.c_void_p
+    libc.dlopen.argtypes = [ctypes.c_char_p, ctypes.c_int]
+    libc.dlinfo.argtypes = [ctypes.c_void_p, ctypes.c_int, ctypes.c_void_p]
+    libc.dlclose.argtypes = [ctypes.c_void_p]
+    handle = libc.dlopen(os.fsencode(path), os.RTLD_LAZY | os.RTLD_NOLOAD)
+    if not handle:
+        return None
+    try:
+        link_map = ctypes.c_void_p()
+        if libc.dlinfo(handle, 2, ctypes.byref(link_map)) != 0 or not link_map.value:  # LINKMAP
+            return None
+        return ctypes.c_size_t.from_address(link_map.value).value
+    finally:
+        libc.dlclose(handle)
+
+
+def _writable_mapping_of(path: str, address: int) -> bool:
+    """Whether ``address`` lies in a writable mapping of the file ``path`` in this process."""
+    real = os.path.realpath(path)
+    try:
+        with open("/proc/self/maps") as maps:
+            for line in maps:
+                fields = line.split(maxsplit=5)
+                if len(fields) < 6 or os.path.realpath(fields[5].strip()) != real:
+                    continue
+                lo, hi = (int(v, 16) for v in fields[0].split("-"))
+                if lo <= address < hi and fields[1][1] == "w":
+                    return True
+    except OSError:
+        return False
+    return False
+
+
+def _disable_shadow_map(path: str) -> bool:
+    """Switch off the EGL plugin's shadow-map pass (see the module's notes); True if it is off.
+
+    Writes one byte, only at an address that the library's symbol table names as the 1-byte
+    ``useShadowMap``, that lies in the library's own writable data in this process, and that
+    holds 1 (true) or already 0."""
+    symbol = _elf_object_symbol(path, b"useShadowMap")
+    if symbol is None or symbol[1] != 1:
+        return False
+    bias = _load_bias(path)
+    if bias is None:
+        return False
+    address = bias + symbol[0]
+    if not _writable_mapping_of(path, address):
+        return False
+    flag = ctypes.c_uint8.from_address(address)
+    if flag.value not in (0, 1):
+        return False
+    flag.value = 0
+    return True
+
+
+def _load_egl(client: int) -> tuple[int, bool]:
+    """Load the EGL plugin into ``client``: its id and whether its shadow-map pass is off;
+    or raise RenderBackendError saying why not."""
     if os.environ.get(FORCE_EGL_FAIL_ENV, "") not in ("", "0"):
         raise RenderBackendError(f"EGL renderer plugin failed to load "
                                  f"(forced by {FORCE_EGL_FAIL_ENV})")
@@ -123,7 +226,7 @@ def _load_egl(client: int) -> int:
         plugin_id = p.loadPlugin(path, "_eglRendererPlugin", physicsClientId=client)
     if plugin_id < 0:
         raise RenderBackendError("EGL renderer plugin failed to load (loadPlugin returned -1)")
-    return plugin_id
+    return plugin_id, _disable_shadow_map(path)
 
 
 # getVisualShapeData's ``dimensions`` → createVisualShape keywords, per geometry type.
@@ -150,11 +253,20 @@ class RenderClient:
     name: str
     client: int
     plugin_id: int | None = None
+    shadow_map: bool = False
+    """Whether the EGL plugin still draws its shadow map before each image (see the module's
+    notes; False for TinyRenderer, which is asked for no shadows)."""
     skipped_shapes: int = 0
     """Visual shapes that could not be copied (planes, meshes given as vertex lists)."""
     ground_shapes: int = 0
     """Flat boxes at ground level left out on purpose (see :meth:`sync`)."""
+    images_drawn: int = 0
+    """Images the back-end drew; :meth:`capture` answers repeated requests for an unchanged
+    scene from its cache without drawing."""
     _copies: dict[int, list[tuple[int, list[int]]]] = field(default_factory=dict, repr=False)
+    _poses: list | None = field(default=None, repr=False)
+    _scene_version: int = field(default=0, repr=False)
+    _images: dict = field(default_factory=dict, repr=False)
 
     # --- mirroring ------------------------------------------------------------------------
 
@@ -163,25 +275,39 @@ class RenderClient:
         ones dropped, and every copy moved to its link's current pose.
 
         With ``ground_z_m``, flat boxes (at most 2 cm thick) lying at that height are not
-        copied: the caller draws the ground itself. (The world's 40 m ground box costs the EGL
-        renderer about 25 ms per image on llvmpipe, for its shadow map.)
+        copied: the caller draws the ground itself. (Both back-ends would shade the world's
+        40 m ground box their own way, and TinyRenderer pays for every pixel it covers.)
         """
         ids = {p.getBodyUniqueId(i, physicsClientId=source_client)
                for i in range(p.getNumBodies(physicsClientId=source_client))}
+        changed = False
         for gone in set(self._copies) - ids:
+            changed = True
             for _, copies in self._copies.pop(gone):
                 for cid in copies:
                     p.removeBody(cid, physicsClientId=self.client)
         for new in sorted(ids - set(self._copies)):
+            changed = True
             self._copies[new] = self._copy_body(source_client, new, ground_z_m)
+        poses = []
         for body, links in self._copies.items():
-            for link, copies in links:
+            for link, _ in links:
                 if link < 0:
-                    pos, orn = p.getBasePositionAndOrientation(body, physicsClientId=source_client)
+                    poses.append(p.getBasePositionAndOrientation(body,
+                                                                 physicsClientId=source_client))
                 else:
-                    pos, orn = p.getLinkState(body, link, physicsClientId=source_client)[:2]
-                for cid in copies:
-                    p.resetBasePositionAndOrientation(cid, pos, orn, physicsClientId=self.client)
+                    poses.append(p.getLinkState(body, link, physicsClientId=source_client)[:2])
+        if changed or poses != self._poses:
+            self._scene_version += 1
+            self._images.clear()
+            self._poses = poses
+            it = iter(poses)
+            for _, links in self._copies.items():
+                for _, ids_ in links:
+                    pos, orn = next(it)
+                    for cid in ids_:
+                        p.resetBasePositionAndOrientation(cid, pos, orn,
+                                                          physicsClientId=self.client)
 
     def _copy_body(self, source_client: int, body: int,
                    ground_z_m: float | None) -> list[tuple[int, list[int]]]:
@@ -210,17 +336,34 @@ class RenderClient:
 
     def capture(self, width_px: int, height_px: int, view_gl,
                 projection_gl) -> tuple[np.ndarray, np.ndarray]:
-        """One image: RGB (H, W, 3) uint8 and the raw OpenGL depth buffer (H, W) in [0, 1]."""
+        """One image: RGB (H, W, 3) uint8 and the raw OpenGL depth buffer (H, W) in [0, 1].
+
+        Read-only arrays. While :meth:`sync` finds nothing moved, the same request is answered
+        with the same arrays, not drawn again (the video repeats a tick's state when its frame
+        rate is above the control rate)."""
+        key = (int(width_px), int(height_px), tuple(view_gl), tuple(projection_gl))
+        cached = self._images.get(key)
+        if cached is not None:
+            return cached
         flag = p.ER_BULLET_HARDWARE_OPENGL if self.name == "egl" else p.ER_TINY_RENDERER
         # The plugin prints its GL vendor on some images (the first two, at least).
-        quiet = _quiet_native_output() if self.name == "egl" else contextlib.nullcontext()
+        quiet = (_quiet_native_output() if self.name == "egl" and self.images_drawn < 4
+                 else contextlib.nullcontext())
         with quiet:
             _, _, rgba, depth, _ = p.getCameraImage(
                 width_px, height_px, viewMatrix=view_gl, projectionMatrix=projection_gl,
                 shadow=0, lightDirection=[0.4, -0.6, 1.0], renderer=flag,
                 flags=p.ER_NO_SEGMENTATION_MASK, physicsClientId=self.client)
+        self.images_drawn += 1
         rgb = np.asarray(rgba, dtype=np.uint8).reshape(height_px, width_px, 4)[..., :3]
-        return rgb, np.asarray(depth, dtype=np.float32).reshape(height_px, width_px)
+        depth = np.asarray(depth, dtype=np.float32).reshape(height_px, width_px)
+        rgb.flags.writeable = False
+        depth.flags.writeable = False
+        if self._poses is not None:          # the cache is only kept in step with sync()
+            if len(self._images) >= 8:
+                self._images.clear()
+            self._images[key] = (rgb, depth)
+        return rgb, depth
 
     def close(self) -> None:
         """Unload the plugin and disconnect; safe to call twice."""
@@ -250,12 +393,12 @@ def open_render_client(renderer: str = "auto") -> RenderClient:
     if renderer == "tiny":
         return RenderClient("tiny", client)
     try:
-        plugin_id = _load_egl(client)
+        plugin_id, shadow_map_off = _load_egl(client)
     except RenderBackendError as err:
         if renderer == "egl":
             p.disconnect(client)
             raise
         print(f"bullet_swarm.render: {err}; falling back to TinyRenderer", file=sys.stderr)
         return RenderClient("tiny", client)
-    _open_egl_client = RenderClient("egl", client, plugin_id)
+    _open_egl_client = RenderClient("egl", client, plugin_id, shadow_map=not shadow_map_off)
     return _open_egl_client

@@ -59,28 +59,54 @@ class View:
     y0_px: int
 
 
-def _brush(size_px: int) -> np.ndarray:
+def _brush(size_px: int) -> tuple[np.ndarray, np.ndarray]:
+    """Offsets (x, y) of a square dot's pixels, row by row."""
     o = np.arange(size_px) - (size_px - 1) // 2
-    return np.stack(np.meshgrid(o, o), axis=-1).reshape(-1, 2)
+    return np.tile(o, size_px), np.repeat(o, size_px)
+
+
+def _flat(img: np.ndarray) -> np.ndarray:
+    """``img`` (H, W, 3) as an (H·W, 3) view: the frame is drawn through flat pixel indices."""
+    if not img.flags.c_contiguous:
+        raise ValueError("overlays are drawn into C-contiguous images only")
+    return img.reshape(-1, img.shape[-1])
+
+
+def _brush_pixels(base_xy: np.ndarray, width_px: int, height_px: int, size_px: int):
+    """Flat indices (N, B) of the ``size_px`` dots whose base pixels are ``base_xy`` (N, 2)
+    int, and which of them are inside the image."""
+    ox, oy = _brush(size_px)
+    x = base_xy[:, 0:1] + ox
+    y = base_xy[:, 1:2] + oy
+    ok = (x >= 0) & (x < width_px) & (y >= 0) & (y < height_px)
+    return y * width_px + x, ok
 
 
 def _splat(img: np.ndarray, xy_px: np.ndarray, rgb: np.ndarray, size_px: int,
            alpha: float = 1.0) -> None:
-    """Paint square dots of ``size_px`` at pixels ``xy_px`` (N, 2); ``rgb`` (3,) or (N, 3)."""
+    """Paint square dots of ``size_px`` at pixels ``xy_px`` (N, 2); ``rgb`` (3,) or (N, 3).
+    Later dots cover earlier ones; with ``alpha`` < 1 each pixel is blended once."""
     if len(xy_px) == 0:
         return
     h, w = img.shape[:2]
-    base = np.floor(xy_px).astype(np.int64)
-    offsets = _brush(size_px)
-    pix = (base[:, None, :] + offsets[None, :, :]).reshape(-1, 2)
-    col = np.broadcast_to(np.asarray(rgb, float), (len(xy_px), 3))
-    col = np.repeat(col, len(offsets), axis=0)
-    ok = (pix[:, 0] >= 0) & (pix[:, 0] < w) & (pix[:, 1] >= 0) & (pix[:, 1] < h)
-    x, y, col = pix[ok, 0], pix[ok, 1], col[ok]
+    pix, ok = _brush_pixels(np.floor(xy_px).astype(np.int64), w, h, size_px)
+    idx = pix[ok]
+    col = np.asarray(rgb, float)
+    if col.ndim == 2:
+        col = np.repeat(col, pix.shape[1], axis=0)[ok.ravel()]
+    flat = _flat(img)
     if alpha >= 1.0:
-        img[y, x] = col.astype(np.uint8)
+        flat[idx] = col.astype(np.uint8)
     else:
-        img[y, x] = (img[y, x] * (1.0 - alpha) + col * alpha).astype(np.uint8)
+        flat[idx] = (flat[idx] * (1.0 - alpha) + col * alpha).astype(np.uint8)
+
+
+def _depth_limit(camera: Camera, raw: np.ndarray) -> np.ndarray:
+    """Farthest eye depth (m) at which a point still counts as visible in front of the raw
+    depth-buffer values ``raw``."""
+    raw = raw.astype(float)
+    return np.maximum(camera.eye_depth_m(raw) + DEPTH_TOLERANCE_M,
+                      camera.eye_depth_m(np.minimum(raw + DEPTH_BUFFER_SLACK, 1.0)))
 
 
 def _visible(camera: Camera, depth_buffer: np.ndarray | None, points_m: np.ndarray):
@@ -88,13 +114,11 @@ def _visible(camera: Camera, depth_buffer: np.ndarray | None, points_m: np.ndarr
     raw OpenGL ``depth_buffer`` holds (None: no occlusion test)."""
     xy, depth, inside = camera.project(points_m)
     if depth_buffer is not None and inside.any():
-        ix = np.clip(xy[:, 0].astype(np.int64), 0, camera.width_px - 1)
-        iy = np.clip(xy[:, 1].astype(np.int64), 0, camera.height_px - 1)
+        w, h = camera.width_px, camera.height_px
+        ix = np.clip(xy[:, 0].astype(np.int64), 0, w - 1)
+        iy = np.clip(xy[:, 1].astype(np.int64), 0, h - 1)
         # Linearise only the looked-up pixels.
-        raw = depth_buffer[iy, ix].astype(float)
-        limit = np.maximum(camera.eye_depth_m(raw) + DEPTH_TOLERANCE_M,
-                           camera.eye_depth_m(np.minimum(raw + DEPTH_BUFFER_SLACK, 1.0)))
-        inside &= depth <= limit
+        inside &= depth <= _depth_limit(camera, depth_buffer.reshape(-1)[iy * w + ix])
     return xy, inside
 
 
@@ -118,6 +142,41 @@ def _draw_segments(img, camera, depth_buffer, a_m, b_m, rgb, size_px) -> None:
     col = np.asarray(rgb, float)
     col = col[seg[ok]] if col.ndim == 2 else col
     _splat(img, xy[ok], col, size_px)
+
+
+@dataclass(frozen=True)
+class _FixedLine:
+    """A polyline that does not move, as one fixed camera sees it (see :func:`_fixed_line`):
+    the pixels its samples fall in (flat indices) with the nearest sample's eye depth, and the
+    pixels of the dot drawn at each."""
+
+    pixels: np.ndarray
+    depth_m: np.ndarray
+    dots: np.ndarray
+    dots_ok: np.ndarray
+
+
+def _fixed_line(camera: Camera, a_m: np.ndarray, b_m: np.ndarray, size_px: int) -> _FixedLine:
+    """Precompute :func:`_draw_segments` for segments and a camera that never move: samples in
+    one pixel all pass the same depth test but for their own depth, so the nearest one decides
+    whether the dot is drawn there."""
+    pts, _ = _segment_samples(camera, a_m, b_m)
+    xy, depth, inside = camera.project(pts)
+    w, h = camera.width_px, camera.height_px
+    pixels = xy[inside, 1].astype(np.int64) * w + xy[inside, 0].astype(np.int64)
+    depth = depth[inside]
+    order = np.lexsort((depth, pixels))
+    pixels, depth = pixels[order], depth[order]
+    first = np.r_[True, pixels[1:] != pixels[:-1]] if len(pixels) else np.zeros(0, bool)
+    pixels, depth = pixels[first], depth[first]
+    dots, ok = _brush_pixels(np.column_stack([pixels % w, pixels // w]), w, h, size_px)
+    return _FixedLine(pixels, depth, dots, ok)
+
+
+def _draw_fixed_line(img, camera: Camera, depth_buffer, line: _FixedLine, rgb) -> None:
+    """Draw a :class:`_FixedLine` in one colour, hidden where ``depth_buffer`` is nearer."""
+    shown = line.depth_m <= _depth_limit(camera, depth_buffer.reshape(-1)[line.pixels])
+    _flat(img)[line.dots[shown][line.dots_ok[shown]]] = np.asarray(rgb, float).astype(np.uint8)
 
 
 def _nice_length_m(max_m: float) -> float:
@@ -206,6 +265,8 @@ class FrameRenderer:
         extent = float(np.max(np.ptp(framed[:, :2], axis=0)))
         self.grid_m = _nice_length_m(max(extent, 0.1) / 6.0)
         self._ground_cache: dict[int, tuple] = {}
+        self._curve_cache: dict[int, _FixedLine] = {}
+        self._caption_cache: tuple[tuple, np.ndarray] | None = None
         self._trail = np.zeros((int(trail_length), n, 3))
         self._trail_count = 0
         self.backend: RenderClient = open_render_client(renderer)
@@ -242,13 +303,14 @@ class FrameRenderer:
         for view in self.views.values():
             rgb, depth = self._capture(view.camera)
             h, w = rgb.shape[:2]
-            img = frame[view.y0_px:view.y0_px + h, view.x0_px:view.x0_px + w]
+            img = np.empty((h, w, 3), dtype=np.uint8)      # contiguous: drawn by flat index
             if self.ground_z_m is None:
                 img[...] = rgb
             else:
                 depth = self._paint_ground(img, rgb, depth, view.camera, pos,
                                            view.name == "perspective")
             self._overlay(img, depth, view.camera, pos, particles_m)
+            frame[view.y0_px:view.y0_px + h, view.x0_px:view.x0_px + w] = img
         rows, cols, rgb = self._static
         frame[rows, cols] = rgb
         frame[height - self.caption_h_px:] = self._caption(t_s, min_horizontal_distance_m)
@@ -307,21 +369,33 @@ class FrameRenderer:
         and drop shadows straight below the agents; return the depth buffer with the ground
         plane in it."""
         plane, lo, lit, dark = self._ground_for(camera)
+        w, h = camera.width_px, camera.height_px
         img[...] = lit
         background = depth >= lo
-        rows, cols = np.nonzero(~background)          # the bodies: few pixels, copy those
-        img[rows, cols] = rgb[rows, cols]
+        body = np.flatnonzero(~background)           # the bodies: few pixels, copy those
+        _flat(img)[body] = rgb[body // w, body % w]
         if drop_shadows and len(pos):
-            mask = Image.new("L", (camera.width_px, camera.height_px), 0)
-            draw = ImageDraw.Draw(mask)
             ang = np.linspace(0.0, 2.0 * np.pi, 33)[:-1]
-            for p_m, r_m in zip(pos, self.ring_radius_m):
-                disc = np.column_stack([p_m[0] + r_m * np.cos(ang), p_m[1] + r_m * np.sin(ang),
-                                        np.full(len(ang), self.ground_z_m)])
-                pix, _, _ = camera.project(disc)
-                draw.polygon([tuple(q) for q in pix], fill=255)
-            rows, cols = np.nonzero(background & (np.asarray(mask) > 0))
-            img[rows, cols] = dark[rows, cols]
+            disc = np.stack([pos[:, 0:1] + self.ring_radius_m[:, None] * np.cos(ang),
+                             pos[:, 1:2] + self.ring_radius_m[:, None] * np.sin(ang),
+                             np.full((len(pos), len(ang)), float(self.ground_z_m))], axis=-1)
+            pix, _, _ = camera.project(disc.reshape(-1, 3))
+            pix = pix.reshape(len(pos), len(ang), 2)
+            finite = np.isfinite(pix).all(axis=(1, 2))
+            if finite.any():
+                # Rasterise the discs in the rectangle round them only; shifting the vertices
+                # by whole pixels shifts PIL's rasterisation exactly.
+                lo_xy = np.floor(pix[finite].min(axis=(0, 1))).astype(np.int64) - 1
+                hi_xy = np.ceil(pix[finite].max(axis=(0, 1))).astype(np.int64) + 2
+                x0, y0 = int(max(lo_xy[0], 0)), int(max(lo_xy[1], 0))
+                x1, y1 = int(min(hi_xy[0], w)), int(min(hi_xy[1], h))
+                if x1 > x0 and y1 > y0:
+                    mask = Image.new("L", (x1 - x0, y1 - y0), 0)
+                    draw = ImageDraw.Draw(mask)
+                    for poly in pix:
+                        draw.polygon([(float(x) - x0, float(y) - y0) for x, y in poly], fill=255)
+                    rows, cols = np.nonzero(background[y0:y1, x0:x1] & (np.asarray(mask) > 0))
+                    img[rows + y0, cols + x0] = dark[rows + y0, cols + x0]
         return np.minimum(depth, plane)
 
     def _push_trail(self, pos: np.ndarray) -> None:
@@ -331,12 +405,15 @@ class FrameRenderer:
 
     def _overlay(self, img, depth, camera, pos, particles_m) -> None:
         brush = self._brush_px
-        # Reference curve.
-        a = self.curve_points_m
-        b = np.roll(a, -1, axis=0)
-        if not self._curve_closed:
-            a, b = a[:-1], b[:-1]
-        _draw_segments(img, camera, depth, a, b, CURVE_RGB, brush + 1)
+        # Reference curve: fixed, like the camera; its pixels are found once.
+        key = id(camera)
+        if key not in self._curve_cache:
+            a = self.curve_points_m
+            b = np.roll(a, -1, axis=0)
+            if not self._curve_closed:
+                a, b = a[:-1], b[:-1]
+            self._curve_cache[key] = _fixed_line(camera, a, b, brush + 1)
+        _draw_fixed_line(img, camera, depth, self._curve_cache[key], CURVE_RGB)
         # Trails: the agent's colour fading to white with age.
         m = self._trail_count
         if m >= 2:
@@ -398,6 +475,14 @@ class FrameRenderer:
         return rows, cols, np.asarray(img)[rows, cols]
 
     def _caption(self, t_s: float, d_m: float) -> np.ndarray:
+        key = (f"{t_s:.2f}", f"{d_m:.3f}" if np.isfinite(d_m) else "-",
+               bool(self.footprint_sum_m is not None and np.isfinite(d_m)
+                    and d_m < self.footprint_sum_m))
+        if self._caption_cache is None or self._caption_cache[0] != key:
+            self._caption_cache = (key, self._draw_caption(t_s, d_m))
+        return self._caption_cache[1]
+
+    def _draw_caption(self, t_s: float, d_m: float) -> np.ndarray:
         width, h = self.size[0], self.caption_h_px
         img = Image.new("RGB", (width, h), CAPTION_BG_RGB)
         draw = ImageDraw.Draw(img)
