@@ -1,0 +1,143 @@
+"""Which particles hit which drone, and what the hits push: cull, PyBullet ray tests, impulses.
+
+Per update window (``update_period_steps`` physics steps), each particle's swept segment (old
+→ new position) is tested:
+
+1. **cull** (numpy, in system.py): a particle is looked at only once a drone other than its
+   emitter could have come within its bounding radius r (a conservative wake-up time); then
+   the distance from the segment's end to the drone's centre, and :func:`near_sphere`, the
+   exact distance from the segment to the centre against r;
+2. **ray tests** (:func:`cast`: PyBullet's ``rayTestBatch`` on the drones' real collision
+   shapes), one ray per culled particle, in chunks: the batch limit, measured on pybullet
+   3.2.6 (API 202010061), is 16383 rays (16385 raise, 16384 silently return 16383 results).
+   ``reportHitNumber`` does not help to skip the particle's own emitter (measured: with it,
+   the 2nd hit along a ray through two drones is not reported, and a ray starting inside a
+   shape reports nothing), and ``collisionFilterMask`` would need a filter group per drone,
+   which other modules' contact rules would have to respect. So a ray whose first hit is its
+   emitter is cast again from where it leaves the emitter's bounding sphere: the particle
+   passes on. (A ray starting inside a thin rotor disc may report it, at fraction 0.);
+3. **impulses** (:func:`absorbed_impulse_Ns`): a hit particle is absorbed (perfectly
+   inelastic, restitution 0): the body receives Δp = m·(v_particle − v_point), v_point the
+   velocity of the body at the hit point. This is the textbook flat-plate result for a jet
+   (F = ṁ·V, the flow leaves sideways) and the absorbing case of the momentum-flux bound: a
+   drone at rest never receives more than the thrust of the drone above it;
+4. **loads** (:func:`per_drone`, :func:`apply_loads`): the impulses act as forces
+   F = Δp / duration over the update window (one physics step when ``update_period_steps`` is
+   1). Rather than one ``applyExternalForce`` per hit at its hit point, each drone gets the sum
+   of its hits' forces at its centre of mass and the sum of their moments about it as a torque
+   (WORLD_FRAME): for a rigid body the two are the same load, and it costs two PyBullet calls
+   per drone hit instead of one per particle.
+
+Vectors are stored as (3, k) component rows here: with few particles per call, numpy's
+per-call overhead dominates, and rows are views where (k, 3) columns would be copies.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pybullet as p
+
+#: Largest ``rayTestBatch`` PyBullet answers in full (see the module docstring).
+MAX_RAY_BATCH = 16383
+_RAY_CHUNK = 8192
+
+
+def near_sphere(start_m: np.ndarray, end_m: np.ndarray, centres_m: np.ndarray,
+                radius_m: float) -> np.ndarray:
+    """Whether each segment start → end passes within ``radius_m`` of its centre; all (3, k)."""
+    seg = end_m - start_m
+    w = centres_m - start_m
+    t = np.minimum(np.maximum((w * seg).sum(axis=0)
+                              / np.maximum((seg * seg).sum(axis=0), 1e-300), 0.0), 1.0)
+    gap = w - t * seg
+    return (gap * gap).sum(axis=0) <= radius_m * radius_m
+
+
+def _ray_batch(start_m: np.ndarray, end_m: np.ndarray, client: int,
+               threads: int) -> tuple[np.ndarray, np.ndarray]:
+    """Body uid (−1: none) and hit position (3, k) of the first hit along each ray."""
+    k = start_m.shape[1]
+    uids = np.empty(k, dtype=np.int64)
+    hit_pos = np.empty((k, 3))
+    for lo in range(0, k, _RAY_CHUNK):
+        hi = min(k, lo + _RAY_CHUNK)
+        results = p.rayTestBatch(start_m[:, lo:hi].T, end_m[:, lo:hi].T, numThreads=threads,
+                                 physicsClientId=client)
+        if len(results) != hi - lo:
+            raise RuntimeError(f"rayTestBatch returned {len(results)} results for {hi - lo} rays")
+        uids[lo:hi] = [r[0] for r in results]
+        hit_pos[lo:hi] = [r[3] for r in results]
+    return uids, hit_pos.T
+
+
+def cast(start_m: np.ndarray, end_m: np.ndarray, skip_uid: np.ndarray,
+         skip_centre_m: np.ndarray, skip_radius_m: float, client: int,
+         threads: int = 1) -> tuple[np.ndarray, np.ndarray]:
+    """First body hit along each segment (3, k) other than ``skip_uid`` (k,), each particle's
+    emitter: (uid (k,), −1 for none; hit position (3, k)).
+
+    A segment whose first hit is its emitter is cast again from where it leaves the emitter's
+    bounding sphere (centre ``skip_centre_m`` (3, k), radius ``skip_radius_m``): the particle
+    passes through its own drone. (Restarting just past the hit point is not enough: a ray
+    that starts inside a thin rotor disc may report the disc again, at fraction 0.)
+    """
+    uids, hit_pos = _ray_batch(start_m, end_m, client, threads)
+    again = np.flatnonzero(uids == skip_uid)
+    if len(again) == 0:
+        return uids, hit_pos
+    a, b, c = start_m[:, again], end_m[:, again], skip_centre_m[:, again]
+    seg, w = b - a, a - c
+    seg2 = np.maximum((seg * seg).sum(axis=0), 1e-300)
+    half_b = (seg * w).sum(axis=0)
+    disc = np.maximum(half_b * half_b - seg2 * ((w * w).sum(axis=0) - skip_radius_m ** 2), 0.0)
+    t_exit = (-half_b + np.sqrt(disc)) / seg2                  # larger root: leaving the sphere
+    room = t_exit < 1.0
+    uids[again[~room]] = -1                # the segment ends inside the emitter's sphere
+    again, t_exit = again[room], t_exit[room]
+    if len(again):
+        restart = start_m[:, again] + np.maximum(t_exit, 0.0) * (end_m[:, again]
+                                                                  - start_m[:, again])
+        uids[again], hit_pos[:, again] = _ray_batch(restart, end_m[:, again], client, threads)
+    uids[uids == skip_uid] = -1            # (only if drones overlap: a crash)
+    return uids, hit_pos
+
+
+def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a × b for (3, k) component rows."""
+    return np.stack([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2],
+                     a[0] * b[1] - a[1] * b[0]])
+
+
+def absorbed_impulse_Ns(momentum_Ns: np.ndarray, direction: np.ndarray, mass_kg: np.ndarray,
+                        lever_m: np.ndarray, body_vel_mps: np.ndarray,
+                        body_omega_radps: np.ndarray) -> np.ndarray:
+    """Δp (3, k) a body receives from absorbing particles: m·(v_particle − v_point), with
+    v_particle = (|p|/m)·dir and v_point = v + ω × r, r = x_hit − x_com (``lever_m``)."""
+    v_point = body_vel_mps + cross(body_omega_radps, lever_m)
+    return momentum_Ns * direction - mass_kg * v_point
+
+
+def per_drone(drone_idx: np.ndarray, impulse_Ns: np.ndarray, lever_m: np.ndarray,
+              n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Sum the hits (3, k) per drone: impulse (n, 3), its moment about the centre of mass
+    (n, 3) and the number of hits (n,)."""
+    onehot = drone_idx == np.arange(n)[:, None]                     # (n, k)
+    total = onehot @ np.concatenate([impulse_Ns, cross(lever_m, impulse_Ns)]).T   # (n, 6)
+    return total[:, :3], total[:, 3:], onehot.sum(axis=1)
+
+
+def apply_loads(body_ids: list[int], impulse_Ns: np.ndarray, moment_Nms: np.ndarray,
+                hits: np.ndarray, body_pos_m: np.ndarray, duration_s: float,
+                client: int) -> list[tuple[int, list, list]]:
+    """Apply each drone's impulse and moment as a constant force at its centre of mass and a
+    torque (WORLD_FRAME) over ``duration_s``, for the current physics step; return the loads
+    (drone, force, torque) so they can be applied again in the window's other steps."""
+    loads = []
+    for j in np.flatnonzero(hits).tolist():
+        force = (impulse_Ns[j] / duration_s).tolist()
+        torque = (moment_Nms[j] / duration_s).tolist()
+        p.applyExternalForce(body_ids[j], -1, force, body_pos_m[j].tolist(), p.WORLD_FRAME,
+                             physicsClientId=client)
+        p.applyExternalTorque(body_ids[j], -1, torque, p.WORLD_FRAME, physicsClientId=client)
+        loads.append((j, force, torque))
+    return loads

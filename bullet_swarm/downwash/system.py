@@ -1,0 +1,356 @@
+"""ParticleSystem: the downwash of a QuadrotorFleet as air particles, run in the physics loop.
+
+Composes the particle state (particles.py) and the hit tests (hits.py) into the fleet's
+``external_force_hook`` (called before each ``stepSimulation``; PyBullet clears external forces
+after each step, so the loads are applied again every step), and keeps the books the log and
+the renderer read.
+
+Time is cut into windows of ``update_period_steps`` physics steps, aligned on the fleet's step
+index. At the first step of a window [t, t + W]:
+
+1. every ``emission_period_steps``: drop the dead particles and emit the period's particles
+   from every rotor with its current thrust and pose (``rate·period`` per rotor, a fractional
+   credit carried over), with birth times spread over the period;
+2. cull: only particles whose wake-up time has come are looked at (see :meth:`_cull`); of
+   those, the pairs (particle, drone) whose swept segment over the window may pass within the
+   drone's bounding sphere are tested exactly, then ray-tested against the drones' collision
+   shapes (hits.py);
+3. hits: each struck particle is absorbed; the impulses on each drone become a force at its
+   centre of mass and a torque, constant over the window, applied at every step of it.
+
+Positions are analytic in time (particles.py), so particles nobody looks at cost nothing but
+one comparison per window. numpy's per-call overhead (µs, more when PyBullet has just run)
+dominates the cost, so the code favours few calls on whole arrays, and plain Python for the
+per-drone bookkeeping.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from typing import Callable, Optional
+
+import numpy as np
+import pybullet as p
+
+from bullet_swarm.downwash import hits
+from bullet_swarm.downwash.params import DownwashParams
+from bullet_swarm.downwash.particles import (ABSORBED, BIRTH_T, CHECK_T, CORE, CORE2, CORE_T,
+                                             DEATH_T, DX, DZ, EMITTER, FATE, MOMENTUM, OX, OZ, Q,
+                                             U0, Particles, distance_at, emit, speed_at)
+from bullet_swarm.quadrotor.control import quat_to_rotmat
+
+_REASONS = ("expired", "ground", "hit", "obstacle", "capped")
+
+
+class ParticleSystem:
+    """Air particles emitted by every rotor of ``fleet``, pushing the drones they hit.
+
+    Parameters
+    ----------
+    world : World
+        The fleet's world (its client runs the ray tests).
+    fleet : QuadrotorFleet
+        Emitters and targets; its rotor thrusts set the emission.
+    params : DownwashParams
+    seed : int
+        Seed of the numpy Generator that draws emission points, directions and times: the same
+        seed and the same flight give identical particles and impulses.
+
+    Attributes
+    ----------
+    particles : Particles
+        The particle state (struct of arrays).
+    emitted : int
+        Particles emitted so far (including a batch waiting to be born).
+    removed : dict
+        Particles gone so far, by reason: 'expired', 'ground' (reached z = 0 or struck the
+        ground plane), 'hit' (absorbed by a drone), 'obstacle' (struck another body), 'capped'
+        (dropped, oldest first, to stay within ``max_particles``). Expired and grounded ones
+        are counted when they are dropped, at the next emission.
+    profile : dict
+        CPU seconds spent in the hook ('update_s') and in its ray tests ('ray_s'), rays cast
+        ('rays'), hook calls ('steps') and windows run ('windows'), for the benchmarks.
+    """
+
+    def __init__(self, world, fleet, params: DownwashParams = DownwashParams(),
+                 seed: int = 0) -> None:
+        self.world = world
+        self.fleet = fleet
+        self.params = params
+        self.rng = np.random.default_rng(seed)
+        self.particles = Particles(params.max_particles)
+        self.dt_s = 1.0 / world.physics_hz
+        self._client = world.client
+        self._body_ids = list(fleet.body_ids)
+        self._uid_to_drone = np.full(max(self._body_ids) + 1, -1, dtype=np.int64)
+        self._uid_to_drone[self._body_ids] = np.arange(fleet.n)
+        self._body_uid = np.asarray(self._body_ids, dtype=np.int64)
+        self._rotor_body = fleet.params.rotor_positions_m          # (4, 3) body frame
+        self._prop_radius_m = fleet.params.prop_radius_m
+        self._credit = 0.0
+        self._speed_bound = params.max_drone_speed_mps
+        self._prev_pos: Optional[list] = None
+        self._prev_step: Optional[int] = None
+        self._window_end = -1                  # step index at which the current window ends
+        self._emit_end = -1
+        self._loads: list[tuple[int, list, list]] = []   # (drone, force, torque) this window
+        n = fleet.n
+        self._tick_impulse = np.zeros((n, 3))
+        self._tick_hits = np.zeros(n, dtype=np.int64)
+        self._total_impulse = np.zeros((n, 3))
+        self._total_hits = np.zeros(n, dtype=np.int64)
+        self._hit_steps = np.zeros(n, dtype=np.int64)
+        self.emitted = 0
+        self.removed = {reason: 0 for reason in _REASONS}
+        self.profile = {"update_s": 0.0, "ray_s": 0.0, "rays": 0, "steps": 0, "windows": 0}
+        self._installed = False
+
+    # ----- wiring -----
+    def install(self) -> None:
+        """Set the fleet's ``external_force_hook`` to this system's update; a hook already
+        there keeps running, before this one (so it can place bodies the particles then hit)."""
+        if self._installed:
+            raise RuntimeError("ParticleSystem.install() called twice")
+        previous: Optional[Callable] = self.fleet.external_force_hook
+
+        def hook(fleet, step_index: int) -> None:
+            if previous is not None:
+                previous(fleet, step_index)
+            self.update(step_index)
+
+        self.fleet.external_force_hook = hook
+        self._installed = True
+
+    # ----- read-outs -----
+    @property
+    def alive(self) -> int:
+        """Number of live particles (born and not yet expired, grounded or absorbed)."""
+        return len(self.particles.live())
+
+    def positions_m(self) -> np.ndarray:
+        """Positions of the live particles, (P, 3), world frame (a copy, for the renderer),
+        at the end of the current window."""
+        return self.particles.positions_m()
+
+    def pop_tick_totals(self) -> tuple[np.ndarray, np.ndarray]:
+        """Downwash impulse (n, 3) N·s and number of hits (n,) per drone since the last call.
+
+        A window's impulse and hits are booked when it starts; windows are aligned on the step
+        index, so with a control period that is a multiple of the window (12 steps and 2 at
+        the defaults) every tick holds whole windows."""
+        impulse, count = self._tick_impulse.copy(), self._tick_hits.copy()
+        self._tick_impulse[:] = 0.0
+        self._tick_hits[:] = 0
+        return impulse, count
+
+    def totals(self) -> dict[str, np.ndarray]:
+        """Since the start, per drone: 'impulse_Ns' (n, 3), 'impulse_down_Ns' (n,) (the
+        downward component, −z), 'hit_time_s' (n,) (time during which downwash loads acted on
+        it) and 'hits' (n,)."""
+        return {"impulse_Ns": self._total_impulse.copy(),
+                "impulse_down_Ns": -self._total_impulse[:, 2],
+                "hit_time_s": self._hit_steps * self.dt_s,
+                "hits": self._total_hits.copy()}
+
+    # ----- the per-step hook -----
+    def update(self, step_index: int) -> None:
+        """The hook's work for physics step ``step_index``: start a window if one is due, and
+        apply the current window's loads."""
+        t0 = time.process_time()
+        if step_index >= self._window_end:
+            self._start_window(step_index)
+        elif self._loads:
+            cid, world_frame = self._client, p.WORLD_FRAME
+            for j, force, torque in self._loads:
+                body = self._body_ids[j]
+                com = p.getBasePositionAndOrientation(body, physicsClientId=cid)[0]
+                p.applyExternalForce(body, -1, force, com, world_frame, physicsClientId=cid)
+                p.applyExternalTorque(body, -1, torque, world_frame, physicsClientId=cid)
+        self.profile["update_s"] += time.process_time() - t0
+        self.profile["steps"] += 1
+
+    def _start_window(self, step_index: int) -> None:
+        params, parts, dt = self.params, self.particles, self.dt_s
+        period = params.update_period_steps
+        steps = period - step_index % period               # aligned on the step index
+        self._window_end = step_index + steps
+        t_start = step_index * dt
+        t_end = t_start + steps * dt
+        cid = self._client
+        poses = [p.getBasePositionAndOrientation(b, physicsClientId=cid) for b in self._body_ids]
+        pos_list = [pose[0] for pose in poses]
+        self._guard_speed_bound(pos_list, step_index, t_start)
+        pos = np.array(pos_list)
+        if step_index >= self._emit_end:
+            every = params.emission_period_steps
+            emit_steps = every - step_index % every
+            self._emit_end = step_index + emit_steps
+            parts.time_s = t_start
+            expired, grounded = parts.compact()
+            self.removed["expired"] += expired
+            self.removed["ground"] += grounded
+            self._emit(pos, [pose[1] for pose in poses], step_index, t_start, emit_steps * dt)
+        parts.time_s = t_end
+        self.profile["windows"] += 1
+
+        self._loads = []
+        culled = self._cull(pos, t_start, t_end)
+        if culled is None:
+            return
+        impulse, count = self._hit(parts.data[:, : parts.n], pos, t_start, t_end, *culled)
+        hit = np.flatnonzero(count)
+        if len(hit) == 0:
+            return
+        self._tick_impulse += impulse
+        self._tick_hits += count
+        self._total_impulse += impulse
+        self._total_hits += count
+        self._hit_steps[hit] += steps
+
+    def _guard_speed_bound(self, pos: list, step_index: int, t_start: float) -> None:
+        """Keep the schedule's drone-speed bound v above the drones' measured speed (an upper
+        estimate: √3 × the largest coordinate change per second since the last window). When a
+        drone exceeds v/1.5, v is raised to twice its speed and every particle is looked at
+        again now; v returns towards ``max_drone_speed_mps`` as the drones slow."""
+        if self._prev_pos is not None and step_index > self._prev_step:
+            largest = max(abs(a - b) for new, old in zip(pos, self._prev_pos)
+                          for a, b in zip(new, old))
+            fastest = math.sqrt(3.0) * largest / ((step_index - self._prev_step) * self.dt_s)
+            if 1.5 * fastest > self._speed_bound:
+                self.particles.field(CHECK_T)[:] = t_start
+                self._speed_bound = 2.0 * fastest
+            else:
+                self._speed_bound = max(self.params.max_drone_speed_mps,
+                                        min(self._speed_bound, 2.0 * fastest))
+        self._prev_pos, self._prev_step = pos, step_index
+
+    def _emit(self, pos: np.ndarray, quats: list, step_index: int, t_start: float,
+              period_s: float) -> None:
+        self._credit += self.params.emission_rate_hz * period_s
+        per_rotor = int(self._credit)
+        self._credit -= per_rotor
+        if per_rotor == 0:
+            return
+        thrust = self.fleet.rotor_thrusts_N()                          # (n, 4)
+        drone, rotor = np.nonzero(thrust > 0.0)
+        if len(drone) == 0:
+            return
+        rot = quat_to_rotmat(np.array(quats))[drone]
+        hubs = pos[drone] + (rot @ self._rotor_body[rotor][:, :, None])[:, :, 0]
+        # random emission times over the period: a continuous stream, not sheets
+        birth = t_start + period_s * self.rng.random(len(drone) * per_rotor)
+        new = emit(hubs, rot, thrust[drone, rotor], drone, thrust.sum(axis=1)[drone],
+                   per_rotor, birth, step_index, self._prop_radius_m, self.params, self.rng)
+        self.removed["capped"] += self.particles.append(new)
+        self.emitted += new.shape[1]
+
+    def _cull(self, pos: np.ndarray, t_start: float, t_end: float):
+        """Candidates for hits in the window [t_start, t_end]; reschedules the particles
+        looked at. Returns (pairs, due, cols, s_end): ``pairs`` = (row in ``due``, drone) whose
+        segment may come within the cull radius r of the drone (emitter excluded), sorted by
+        row; ``due`` the particles looked at, ``cols`` their data, ``s_end`` their distance
+        travelled at t_end — or None when there is no pair.
+
+        Only particles whose wake-up time has come are looked at. For those: the distance D to
+        every other drone at the window's end; pairs with D ≤ r + the segment's length go on
+        to the exact tests; the next wake-up is at t_end + (D_min − r − v·W)/(u + v): until
+        then no drone (at most v fast, the speed bound) can come within r of the particle,
+        whose speed u only falls. A particle that will be dead by then is never woken again.
+        """
+        parts, r = self.particles, self.params.cull_radius_m
+        d = parts.data[:, : parts.n]
+        due = np.flatnonzero(d[CHECK_T] <= t_end)
+        if len(due) == 0:
+            return None
+        cols = d[:, due]
+        s_end = distance_at(t_end - cols[BIRTH_T], cols[U0], cols[CORE], cols[Q], cols[CORE2],
+                            cols[CORE_T])
+        x_end = cols[OX:OZ + 1] + s_end * cols[DX:DZ + 1]                 # (3, k)
+        # squared distances to every drone, (k, n), by |x|² − 2 x·c + |c|² (a matrix product)
+        dist2 = ((x_end * x_end).sum(axis=0)[:, None] - 2.0 * (x_end.T @ pos.T)
+                 + (pos * pos).sum(axis=1))
+        dist2[np.arange(len(due)), cols[EMITTER].astype(np.int64)] = np.inf
+        v, window = self._speed_bound, t_end - t_start
+        gap = np.sqrt(np.maximum(dist2.min(axis=1), 0.0)) - (r + v * window)
+        wake = t_end + np.maximum(gap, 0.0) / (speed_at(s_end, cols[U0], cols[CORE]) + v)
+        d[CHECK_T, due] = np.where(wake < cols[DEATH_T], wake, np.inf)
+        # a live particle's segment lies within its length of its end point: at most W times
+        # its speed at the window's start (its speed only falls), where s ≥ s_end − u0·W
+        u0, core = cols[U0], cols[CORE]
+        reach = r + window * u0 * np.minimum(1.0, core / np.maximum(s_end - window * u0, 1e-9))
+        pk, dj = np.nonzero((dist2 <= (reach * reach)[:, None])
+                            & (cols[DEATH_T] > t_start)[:, None])
+        if len(pk) == 0:
+            return None
+        return (pk, dj), due, cols, s_end
+
+    def _hit(self, d: np.ndarray, pos: np.ndarray, t_start: float, t_end: float, pairs,
+             due: np.ndarray, cols: np.ndarray,
+             s_end: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Bounding-sphere test, ray tests and impulses for the culled pairs (see
+        :meth:`_cull`); applies this window's loads for its first step and keeps them for the
+        others. Returns the window's impulse (n, 3) and hits (n,) per drone. Vectors are
+        (3, k) rows."""
+        n = self.fleet.n
+        none = (np.zeros((n, 3)), np.zeros(n, dtype=np.int64))
+        pk, dj = pairs
+        cols, s_end = cols[:, pk], s_end[pk]
+        s_start = distance_at(t_start - cols[BIRTH_T], cols[U0], cols[CORE], cols[Q],
+                              cols[CORE2], cols[CORE_T])
+        direction, origin = cols[DX:DZ + 1], cols[OX:OZ + 1]
+        a = origin + s_start * direction
+        b = origin + s_end * direction
+        near = np.flatnonzero(hits.near_sphere(a, b, pos[dj].T, self.params.cull_radius_m))
+        if len(near) == 0:
+            return none
+        pi = due[pk]
+        # one ray per particle (pi is sorted: keep the first pair of each particle)
+        near = near[np.concatenate(([True], np.diff(pi[near]) != 0))]
+        cols, a, b, s_end = cols[:, near], a[:, near], b[:, near], s_end[near]
+        ray = pi[near]
+        t_ray = time.process_time()
+        emitter = cols[EMITTER].astype(np.int64)
+        uid, hit_pos = hits.cast(a, b, self._body_uid[emitter], pos[emitter].T,
+                                 self.params.cull_radius_m, self._client, self.params.ray_threads)
+        self.profile["ray_s"] += time.process_time() - t_ray
+        self.profile["rays"] += len(ray)
+        struck = np.flatnonzero(uid >= 0)
+        if len(struck) == 0:
+            return none
+        # absorbed by whatever it strikes first: dead from now on, never looked at again
+        d[DEATH_T, ray[struck]] = -np.inf
+        d[CHECK_T, ray[struck]] = np.inf
+        d[FATE, ray[struck]] = ABSORBED
+        uid = uid[struck]
+        drone = self._uid_to_drone[np.minimum(uid, len(self._uid_to_drone) - 1)]
+        drone[uid >= len(self._uid_to_drone)] = -1
+        on = np.flatnonzero(drone >= 0)
+        on_ground = int(np.count_nonzero(uid == self.world.ground_id))
+        self.removed["hit"] += len(on)
+        self.removed["ground"] += on_ground
+        self.removed["obstacle"] += len(uid) - len(on) - on_ground
+        if len(on) == 0:
+            return none
+        keep = struck[on]
+        j, x, sub = drone[on], hit_pos[:, keep], cols[:, keep]
+        direction = sub[DX:DZ + 1]
+        # the distance travelled at the hit point gives the particle's speed and mass there
+        s_hit = s_end[keep] - ((b[:, keep] - x) * direction).sum(axis=0)
+        mass = sub[MOMENTUM] / speed_at(s_hit, sub[U0], sub[CORE])
+        vel, omega = self._twists(j)
+        lever = x - pos[j].T
+        impulse = hits.absorbed_impulse_Ns(sub[MOMENTUM], direction, mass, lever, vel, omega)
+        window_impulse, moment, count = hits.per_drone(j, impulse, lever, n)
+        self._loads = hits.apply_loads(self._body_ids, window_impulse, moment, count, pos,
+                                       t_end - t_start, self._client)
+        return window_impulse, count
+
+    def _twists(self, drones: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Linear and angular velocities (3, k) of the drones hit, one column per hit (one
+        PyBullet call per drone)."""
+        cid = self._client
+        index = drones.tolist()
+        twist = {j: p.getBaseVelocity(self._body_ids[j], physicsClientId=cid) for j in set(index)}
+        return (np.array([twist[j][0] for j in index]).T,
+                np.array([twist[j][1] for j in index]).T)
