@@ -69,6 +69,7 @@ class FieldSample:
     s_star: np.ndarray  # closest curve parameter, (n,)
     distance_m: np.ndarray  # D, distance to the curve, (n,)
     tangent: np.ndarray  # T, unit tangent in the direction of travel, (n, 3)
+    closest_m: np.ndarray  # C(s*, t), the closest point of the curve, (n, 3)
 
 
 def vector_field(curve, p_m: np.ndarray, t_s: float, v_r_mps: float, k_f_per_m: float,
@@ -100,7 +101,7 @@ def vector_field(curve, p_m: np.ndarray, t_s: float, v_r_mps: float, k_f_per_m: 
     psi_t = curve.d_dt(s, t_s)
     dot = (psi_s * psi_t).sum(-1)
     eta = -dot + np.sqrt(dot * dot + v_r_mps ** 2 - (psi_t * psi_t).sum(-1))
-    return FieldSample(eta[:, None] * psi_s + psi_t, s, dist, tangent)
+    return FieldSample(eta[:, None] * psi_s + psi_t, s, dist, tangent, c)
 
 
 @dataclass(frozen=True)

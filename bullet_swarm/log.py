@@ -21,6 +21,7 @@ _FIELDS = {
     "reference_positions_m": (("n", 3), float),  # p̂(1): the field's next reference position
     "reference_velocities_mps": (("n", 3), float),  # Φ at the measured position
     "curve_distance_m": (("n",), float),
+    "curve_point_m": (("n", 3), float),  # closest point of the curve C(s*, t)
     "s_star_rad": (("n",), float),
     "solve_time_s": (("n",), float),
     "slack_mps": (("n",), float),

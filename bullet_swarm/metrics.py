@@ -57,6 +57,48 @@ def path_following(t_s: np.ndarray, curve_distance_m: np.ndarray) -> dict:
             "path_error_max_m": float(s.max())}
 
 
+# A downwash episode of a drone: ticks with hits, gaps shorter than this merged into one.
+DOWNWASH_EPISODE_GAP_S = 0.5
+# The altitude an episode costs is measured until this long after its last hit (the drone is
+# still falling, or recovering, once the hits stop).
+DOWNWASH_AFTERMATH_S = 1.0
+
+
+def downwash(t_s: np.ndarray, positions_m: np.ndarray, curve_point_m: np.ndarray,
+             impulse_Ns: np.ndarray, hits: np.ndarray, dt_s: float) -> dict:
+    """Downwash received, per drone and in all (from the log of a run with particles).
+
+    impulse: the downward component (−z) of the impulse received, summed over the run, N·s;
+    hit time: time during which a drone was being hit, s; altitude loss: for each episode of
+    hits, how far the drone sank relative to the curve, i.e. its height above the closest
+    curve point at its first hit minus the lowest such height until ``DOWNWASH_AFTERMATH_S``
+    after its last hit (worst over episodes), m. Relative to the curve, so that a drone that
+    is hit while the curve itself descends is not counted as losing altitude.
+    """
+    down = -impulse_Ns[..., 2].sum(axis=0)  # (n,)
+    hit = hits > 0
+    loss = np.zeros(positions_m.shape[1])
+    gap = max(1, int(round(DOWNWASH_EPISODE_GAP_S / dt_s)))
+    after = int(round(DOWNWASH_AFTERMATH_S / dt_s))
+    for a in range(positions_m.shape[1]):
+        ticks = np.nonzero(hit[:, a])[0]
+        if ticks.size == 0:
+            continue
+        breaks = np.nonzero(np.diff(ticks) > gap)[0]
+        starts = np.r_[ticks[0], ticks[breaks + 1]]
+        ends = np.r_[ticks[breaks], ticks[-1]]
+        z = positions_m[:, a, 2] - curve_point_m[:, a, 2]
+        for k0, k1 in zip(starts, ends):
+            loss[a] = max(loss[a], z[k0] - z[k0:k1 + after + 1].min())
+    return {"downwash_impulse_total_Ns": float(down.sum()),
+            "downwash_impulse_per_drone_Ns": [float(x) for x in down],
+            "downwash_hit_time_s": float(hit.sum(axis=0).max() * dt_s),
+            "downwash_hit_time_per_drone_s": [float(x) for x in hit.sum(axis=0) * dt_s],
+            "downwash_hits": int(hits.sum()),
+            "downwash_altitude_loss_max_m": float(loss.max()),
+            "downwash_altitude_loss_per_drone_m": [float(x) for x in loss]}
+
+
 def summarise(log: dict, footprint_radius_m: float, dt_s: float) -> dict:
     """All metrics of a run from its log (see ``log.TrajectoryLog.arrays`` for the keys)."""
     pos = log["positions_m"]
@@ -80,6 +122,9 @@ def summarise(log: dict, footprint_radius_m: float, dt_s: float) -> dict:
             if overlap.any() else None,
         })
     out.update(path_following(t, log["curve_distance_m"]))
+    if "downwash_impulse_Ns" in log and len(t):
+        out.update(downwash(t, pos, log["curve_point_m"], log["downwash_impulse_Ns"],
+                            log["downwash_hits"], dt_s))
     st = log["solve_time_s"][np.isfinite(log["solve_time_s"])]
     out.update({
         "solve_time_median_s": float(np.median(st)) if st.size else None,

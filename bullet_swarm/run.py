@@ -38,6 +38,8 @@ def parse_args(argv=None) -> argparse.Namespace:
     ap.add_argument("--out", type=Path, help="run folder (default: videos/<scenario>-seed<seed>-"
                     "<time>); an existing non-empty folder is never overwritten: a suffix is added")
     ap.add_argument("--no-video", action="store_true", help="do not render a video")
+    ap.add_argument("--no-downwash", action="store_true",
+                    help="no air particles (quadrotor model), for comparisons")
     ap.add_argument("--renderer", choices=scenario_mod.RENDERERS,
                     help="off-screen renderer: egl (OpenGL through EGL), tiny (PyBullet's "
                     "software TinyRenderer), auto (EGL if it loads)")
@@ -104,6 +106,7 @@ def main(argv=None) -> int:
             "duration_s": args.duration, "avoidance.method": args.avoidance,
             "seed": args.seed, "mpc.solver": args.solver, "model": args.model,
             "video.enabled": False if args.no_video else None,
+            "downwash.enabled": False if args.no_downwash else None,
             "video.renderer": args.renderer, "video.fps": args.fps, "video.size": args.size})
     except ScenarioError as exc:
         print(f"error: {exc}", file=sys.stderr)

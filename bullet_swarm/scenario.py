@@ -27,6 +27,7 @@ SOLVERS = QP_SOLVERS + ("ipopt",)
 # The renderer names of render.backend.RENDERERS (a test keeps them equal): not imported from
 # there, because that imports pybullet, which prints a banner before any scenario error.
 RENDERERS = ("auto", "egl", "tiny")
+DOWNWASH_WINDOW_STEPS = 4  # = DownwashParams.update_period_steps (a test keeps them equal)
 
 
 class ScenarioError(Exception):
@@ -129,6 +130,27 @@ class VideoConfig:
 
 
 @dataclass
+class DownwashConfig:
+    enabled: bool = _opt(True, "air-particle downwash (quadrotor model only; point masses emit "
+                         "nothing)")
+    emission_rate_hz: float = _opt(430.0, "particles per second per rotor (CoppeliaSim: 430); "
+                                   "sets the shot noise, not the force", lo=1.0, hi=1e5)
+    lifetime_s: float = _opt(0.7, "particle lifetime, s (the wake then reaches about 2 m)",
+                             lo=0.0, hi=10.0, lo_open=True)
+    max_particles: int = _opt(20_000, "cap on the particles alive (the oldest go first)",
+                              lo=1, hi=10_000_000)
+    scatter_half_angle_deg: float = _opt(10.0, "cone of the particle directions, degrees",
+                                         lo=0.0, hi=60.0, lo_open=True)
+
+    def params(self):
+        """The particle system's parameters (bullet_swarm.downwash.DownwashParams)."""
+        from .downwash import DownwashParams
+        return DownwashParams(emission_rate_hz=self.emission_rate_hz, lifetime_s=self.lifetime_s,
+                              max_particles=self.max_particles,
+                              scatter_half_angle_deg=self.scatter_half_angle_deg)
+
+
+@dataclass
 class Scenario:
     name: str = _opt("scenario", "name of the scenario (the run folder starts with it)")
     description: str = _opt("", "what the scenario shows")
@@ -143,6 +165,7 @@ class Scenario:
     mpc: MPCConfig = dataclasses.field(default_factory=MPCConfig)
     avoidance: AvoidanceConfig = dataclasses.field(default_factory=AvoidanceConfig)
     video: VideoConfig = dataclasses.field(default_factory=VideoConfig)
+    downwash: DownwashConfig = dataclasses.field(default_factory=DownwashConfig)
     source: str = dataclasses.field(default="<defaults>", metadata={"internal": True})
 
     def make_curve(self):
@@ -315,6 +338,13 @@ def _check_consistency(sc: Scenario, file) -> None:
         raise ScenarioError(file, "physics_hz", sc.physics_hz,
                             f"must be an integer multiple of the control rate 1/mpc.T_s = "
                             f"{1 / sc.mpc.T_s:g} Hz")
+    if sc.model == "quadrotor" and sc.downwash.enabled:
+        window = DOWNWASH_WINDOW_STEPS
+        if round(ratio) % window:
+            raise ScenarioError(file, "physics_hz", sc.physics_hz,
+                                f"with downwash, the physics steps per control tick "
+                                f"(physics_hz x mpc.T_s = {round(ratio)}) must be a multiple of "
+                                f"the particle update window ({window} steps)")
 
 
 def resolve_path(name_or_path: str | Path) -> Path:

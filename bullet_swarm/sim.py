@@ -87,6 +87,20 @@ QUADROTOR_LOG = {
     "rotor_speeds_rpm": (("n", 4), float),
     "rotor_thrusts_N": (("n", 4), float),
 }
+DOWNWASH_LOG = {
+    "downwash_impulse_Ns": (("n", 3), float),  # received during the tick that follows
+    "downwash_hits": (("n",), int),
+}
+
+
+def make_particles(sc: Scenario, world: World, fleet):
+    """The air-particle downwash of a quadrotor fleet, or None (point masses, or turned off)."""
+    if sc.model != "quadrotor" or not sc.downwash.enabled:
+        return None
+    from .downwash import ParticleSystem
+    particles = ParticleSystem(world, fleet, sc.downwash.params(), seed=sc.seed)
+    particles.install()
+    return particles
 
 
 def _model_row(fleet) -> dict:
@@ -119,7 +133,12 @@ def simulate(sc: Scenario, *, progress: bool = True,
     controllers = [AgentMPC(mpc_params(sc)) for _ in range(n)]
     u_prev = np.zeros((n, 3))
     lead = dt * np.arange(1, sc.mpc.N + 1)[:, None]  # time ahead of each horizon step, s
-    log = TrajectoryLog(n_ticks, n, QUADROTOR_LOG if sc.model == "quadrotor" else None)
+    extra = {}
+    if sc.model == "quadrotor":
+        extra.update(QUADROTOR_LOG)
+        if sc.downwash.enabled:
+            extra.update(DOWNWASH_LOG)
+    log = TrajectoryLog(n_ticks, n, extra)
     contacts: list = []
     interrupted = False
     bar = None
@@ -131,6 +150,7 @@ def simulate(sc: Scenario, *, progress: bool = True,
     with World(physics_hz=sc.physics_hz) as world:
         colors = agent_colors(n)
         fleet = make_fleet(sc, world, colors)
+        particles = make_particles(sc, world, fleet)
         try:
             if observers is not None:
                 watchers = observers(world, fleet, colors)
@@ -155,10 +175,14 @@ def simulate(sc: Scenario, *, progress: bool = True,
                                                          res.slack_max_mps, res.success)
                 fleet.step(u, dt)
                 u_prev = u
+                if particles is not None:
+                    model_row["downwash_impulse_Ns"], model_row["downwash_hits"] = \
+                        particles.pop_tick_totals()
                 log.record(t_s=t, positions_m=p, velocities_mps=v, commands_mps2=u,
                            reference_positions_m=ref.positions_m[:, 1],
                            reference_velocities_mps=here.velocity_mps,
-                           curve_distance_m=here.distance_m, s_star_rad=here.s_star,
+                           curve_distance_m=here.distance_m, curve_point_m=here.closest_m,
+                           s_star_rad=here.s_star,
                            solve_time_s=solve_t, slack_mps=slack, solver_ok=ok,
                            neighbours=[len(x) for x in nbrs], **model_row)
                 for pair in fleet.contacts():
@@ -166,7 +190,8 @@ def simulate(sc: Scenario, *, progress: bool = True,
                 if watchers:
                     p_next, v_next = fleet.state()
                     info = TickInfo(t + dt, p_next, v_next, float(
-                        metrics.min_horizontal_distance_series(p_next[None])[0]))
+                        metrics.min_horizontal_distance_series(p_next[None])[0]),
+                        particles.positions_m() if particles is not None else None)
                     for obs in watchers:
                         obs(info)
                 if bar is not None:
@@ -183,6 +208,7 @@ def simulate(sc: Scenario, *, progress: bool = True,
                     obs.close()
     arrays = log.arrays()
     summary = metrics.summarise(arrays, sc.agents.footprint_radius_m, dt)
+    summary["downwash"] = particles is not None
     summary["interrupted"] = interrupted
     summary["contacts"] = len(contacts)  # (tick, pair) samples in contact
     summary["collision_pairs"] = sorted({(int(i), int(j)) for _, i, j in contacts})

@@ -1,5 +1,8 @@
 """The swarm with rigid-body quadrotors: the no-vertical-overlap property survives real
-dynamics, the baseline still overlaps, and body contacts are recorded as collisions."""
+dynamics, the baseline still overlaps, and body contacts are recorded as collisions.
+
+These runs have the air particles off: they test the rigid-body model and its inner loop in the
+loop (the downwash itself is tested in test_downwash.py and test_experiments.py)."""
 
 import numpy as np
 import pytest
@@ -11,7 +14,8 @@ pytestmark = pytest.mark.slow
 
 @pytest.fixture(scope="module")
 def paper_quad():
-    return scenario.with_overrides(scenario.load("paper_motion_8"), model="quadrotor")
+    return scenario.with_overrides(scenario.load("paper_motion_8"), model="quadrotor",
+                                   **{"downwash.enabled": False})
 
 
 def test_orca2d_quadrotors_full_lap_without_overlap_or_contact(paper_quad):
@@ -42,7 +46,8 @@ def test_head_on_collision_is_recorded_as_contact():
         "duration_s": 6.0, "model": "quadrotor",
         "curve": {"kind": "circle", "radius_m": 1.0, "height_m": 1.0},
         "agents": {"count": 2, "s0": [0.0, 0.6], "direction": [1, -1]},
-        "avoidance": {"method": "none"}, "video": {"enabled": False}})
+        "avoidance": {"method": "none"}, "video": {"enabled": False},
+        "downwash": {"enabled": False}})
     r = sim.simulate(sc, progress=False)
     assert r.summary["contacts"] > 0
     assert r.summary["collision_pairs"] == [(0, 1)]

@@ -115,3 +115,8 @@ def test_every_shipped_scenario_loads(path):
 def test_scenario_renderer_names_are_the_backends():
     from bullet_swarm.render.backend import RENDERERS
     assert set(scenario.RENDERERS) == set(RENDERERS)
+
+
+def test_downwash_window_constant_matches_the_particle_system():
+    from bullet_swarm.downwash import DownwashParams
+    assert scenario.DOWNWASH_WINDOW_STEPS == DownwashParams().update_period_steps

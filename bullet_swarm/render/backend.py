@@ -243,6 +243,45 @@ def _shape_kwargs(geom: int, dims, mesh_file: bytes) -> dict | None:
     return None                     # planes, meshes built from vertex lists: not mirrored
 
 
+def _bounding_radius(geom: int, dims) -> float:
+    """Radius of a sphere round the visual frame's origin that holds the shape (inf when its
+    extent is not known: meshes). PyBullet's tessellations lie inside the exact solids."""
+    dims = [float(d) for d in dims]
+    if geom == p.GEOM_SPHERE:
+        return dims[0]
+    if geom == p.GEOM_BOX:
+        return 0.5 * float(np.linalg.norm(dims[:3]))
+    if geom == p.GEOM_CYLINDER:
+        return float(np.hypot(dims[1], 0.5 * dims[0]))
+    if geom == p.GEOM_CAPSULE:
+        return 0.5 * dims[0] + dims[1]
+    return float("inf")
+
+
+@dataclass
+class _LinkCopy:
+    """The copies of one link's visual shapes: bodies in the render client, and where each
+    shape's bounding sphere sits in the link's frame."""
+
+    link: int
+    ids: list[int] = field(default_factory=list)
+    offsets_m: list[tuple[float, float, float]] = field(default_factory=list)
+    radii_m: list[float] = field(default_factory=list)
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return np.column_stack([a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1],
+                            a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2],
+                            a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]])
+
+
+def _rotate(quat_xyzw: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Rotate vectors v (N, 3) by unit quaternions (N, 4), x y z w."""
+    q, w = quat_xyzw[:, :3], quat_xyzw[:, 3:4]
+    t = 2.0 * _cross(q, v)
+    return v + w * t + _cross(q, t)
+
+
 @dataclass
 class RenderClient:
     """A DIRECT client that renders copies of another client's bodies.
@@ -263,12 +302,29 @@ class RenderClient:
     images_drawn: int = 0
     """Images the back-end drew; :meth:`capture` answers repeated requests for an unchanged
     scene from its cache without drawing."""
-    _copies: dict[int, list[tuple[int, list[int]]]] = field(default_factory=dict, repr=False)
+    pixels_drawn: int = 0
+    """Pixels of those images."""
+    _copies: dict[int, list[_LinkCopy]] = field(default_factory=dict, repr=False)
     _poses: list | None = field(default=None, repr=False)
     _scene_version: int = field(default=0, repr=False)
     _images: dict = field(default_factory=dict, repr=False)
+    _spheres: tuple | None = field(default=None, repr=False)
+
+    # What an image costs, by back-end: a fixed part and a part per pixel, in pixels' worth
+    # (measured on llvmpipe, 2 cores: EGL 1.4 ms + 34 ns/px, TinyRenderer 0.3 ms + 40 ns/px,
+    # most of it PyBullet copying the pixels about). Deciding where to draw only the parts of
+    # a view that hold bodies (see .frame) only needs their ratio.
+    IMAGE_COST_PX = {"egl": 40_000, "tiny": 7_500}
+    CLEAR_DEPTH = {"egl": 1.0, "tiny": float(np.float32(1.0 - 2.0 ** -24))}
+    """The depth-buffer value of pixels where nothing is drawn."""
+    CLEAR_RGB = {"egl": (178, 178, 204), "tiny": (255, 255, 255)}
 
     # --- mirroring ------------------------------------------------------------------------
+
+    @property
+    def scene_version(self) -> int:
+        """Changes whenever :meth:`sync` finds a body added, removed or moved."""
+        return self._scene_version
 
     def sync(self, source_client: int, ground_z_m: float | None = None) -> None:
         """Bring the copies up to date with ``source_client``: new bodies are copied, removed
@@ -283,37 +339,38 @@ class RenderClient:
         changed = False
         for gone in set(self._copies) - ids:
             changed = True
-            for _, copies in self._copies.pop(gone):
-                for cid in copies:
+            for link in self._copies.pop(gone):
+                for cid in link.ids:
                     p.removeBody(cid, physicsClientId=self.client)
         for new in sorted(ids - set(self._copies)):
             changed = True
             self._copies[new] = self._copy_body(source_client, new, ground_z_m)
         poses = []
         for body, links in self._copies.items():
-            for link, _ in links:
-                if link < 0:
+            for link in links:
+                if link.link < 0:
                     poses.append(p.getBasePositionAndOrientation(body,
                                                                  physicsClientId=source_client))
                 else:
-                    poses.append(p.getLinkState(body, link, physicsClientId=source_client)[:2])
+                    poses.append(p.getLinkState(body, link.link,
+                                                physicsClientId=source_client)[:2])
         if changed or poses != self._poses:
             self._scene_version += 1
             self._images.clear()
             self._poses = poses
             it = iter(poses)
-            for _, links in self._copies.items():
-                for _, ids_ in links:
+            for links in self._copies.values():
+                for link in links:
                     pos, orn = next(it)
-                    for cid in ids_:
+                    for cid in link.ids:
                         p.resetBasePositionAndOrientation(cid, pos, orn,
                                                           physicsClientId=self.client)
 
     def _copy_body(self, source_client: int, body: int,
-                   ground_z_m: float | None) -> list[tuple[int, list[int]]]:
+                   ground_z_m: float | None) -> list[_LinkCopy]:
         # The visual frame is given relative to the link's centre-of-mass frame, which is what
         # getBasePositionAndOrientation and getLinkState()[:2] return.
-        by_link: dict[int, list[int]] = {}
+        by_link: dict[int, _LinkCopy] = {}
         base_z = p.getBasePositionAndOrientation(body, physicsClientId=source_client)[0][2]
         for shape in p.getVisualShapeData(body, physicsClientId=source_client):
             link, geom, dims, mesh_file, local_pos, local_orn, rgba = shape[1:8]
@@ -328,21 +385,50 @@ class RenderClient:
             vis = p.createVisualShape(geom, rgbaColor=rgba, visualFramePosition=local_pos,
                                       visualFrameOrientation=local_orn,
                                       physicsClientId=self.client, **kwargs)
-            by_link.setdefault(link, []).append(
-                p.createMultiBody(0.0, -1, vis, physicsClientId=self.client))
-        return list(by_link.items())
+            copy = by_link.setdefault(link, _LinkCopy(link))
+            copy.ids.append(p.createMultiBody(0.0, -1, vis, physicsClientId=self.client))
+            copy.offsets_m.append(tuple(local_pos))
+            copy.radii_m.append(_bounding_radius(geom, dims))
+        return list(by_link.values())
+
+    def bounding_spheres(self) -> list[tuple[np.ndarray, np.ndarray]]:
+        """Per copied body, spheres that hold its visual shapes at the poses of the last
+        :meth:`sync`: centres (k, 3) and radii (k,), metres (a radius may be inf)."""
+        if self._poses is None:
+            return []
+        if self._spheres is not None and self._spheres[0] == self._scene_version:
+            return self._spheres[1]
+        offsets, radii, pose_of, body_of = [], [], [], []
+        k = 0
+        for b, links in enumerate(self._copies.values()):
+            for link in links:
+                offsets.extend(link.offsets_m)
+                radii.extend(link.radii_m)
+                pose_of.extend([k] * len(link.ids))
+                body_of.extend([b] * len(link.ids))
+                k += 1
+        out = []
+        if offsets:
+            pos = np.array([q[0] for q in self._poses], float).reshape(-1, 3)[pose_of]
+            orn = np.array([q[1] for q in self._poses], float).reshape(-1, 4)[pose_of]
+            centres = pos + _rotate(orn, np.asarray(offsets, float))
+            radii_a, body_a = np.asarray(radii, float), np.asarray(body_of)
+            cuts = np.flatnonzero(np.diff(body_a)) + 1
+            out = list(zip(np.split(centres, cuts), np.split(radii_a, cuts)))
+        self._spheres = (self._scene_version, out)
+        return out
 
     # --- images ---------------------------------------------------------------------------
 
-    def capture(self, width_px: int, height_px: int, view_gl,
-                projection_gl) -> tuple[np.ndarray, np.ndarray]:
+    def capture(self, width_px: int, height_px: int, view_gl, projection_gl, *,
+                cache: bool = True) -> tuple[np.ndarray, np.ndarray]:
         """One image: RGB (H, W, 3) uint8 and the raw OpenGL depth buffer (H, W) in [0, 1].
 
         Read-only arrays. While :meth:`sync` finds nothing moved, the same request is answered
         with the same arrays, not drawn again (the video repeats a tick's state when its frame
-        rate is above the control rate)."""
+        rate is above the control rate); ``cache=False`` neither looks nor keeps."""
         key = (int(width_px), int(height_px), tuple(view_gl), tuple(projection_gl))
-        cached = self._images.get(key)
+        cached = self._images.get(key) if cache else None
         if cached is not None:
             return cached
         flag = p.ER_BULLET_HARDWARE_OPENGL if self.name == "egl" else p.ER_TINY_RENDERER
@@ -355,11 +441,12 @@ class RenderClient:
                 shadow=0, lightDirection=[0.4, -0.6, 1.0], renderer=flag,
                 flags=p.ER_NO_SEGMENTATION_MASK, physicsClientId=self.client)
         self.images_drawn += 1
+        self.pixels_drawn += int(width_px) * int(height_px)
         rgb = np.asarray(rgba, dtype=np.uint8).reshape(height_px, width_px, 4)[..., :3]
         depth = np.asarray(depth, dtype=np.float32).reshape(height_px, width_px)
         rgb.flags.writeable = False
         depth.flags.writeable = False
-        if self._poses is not None:          # the cache is only kept in step with sync()
+        if cache and self._poses is not None:     # the cache is only kept in step with sync()
             if len(self._images) >= 8:
                 self._images.clear()
             self._images[key] = (rgb, depth)

@@ -22,6 +22,7 @@ Text is drawn with PIL (``ImageDraw``), which matplotlib already depends on.
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass
 
 import numpy as np
@@ -90,15 +91,34 @@ def _splat(img: np.ndarray, xy_px: np.ndarray, rgb: np.ndarray, size_px: int,
         return
     h, w = img.shape[:2]
     pix, ok = _brush_pixels(np.floor(xy_px).astype(np.int64), w, h, size_px)
-    idx = pix[ok]
+    ok = ok.ravel()
+    idx = pix.ravel()[ok]
     col = np.asarray(rgb, float)
-    if col.ndim == 2:
-        col = np.repeat(col, pix.shape[1], axis=0)[ok.ravel()]
     flat = _flat(img)
-    if alpha >= 1.0:
-        flat[idx] = col.astype(np.uint8)
+    if col.ndim == 2:                     # a colour per dot: each pixel takes its dot's
+        dot = np.repeat(np.arange(len(col)), pix.shape[1])[ok]
+        if alpha >= 1.0:
+            col = col.astype(np.uint8)
+        for c in range(3):
+            channel = flat[:, c]
+            if alpha >= 1.0:
+                channel[idx] = col[dot, c]
+            else:
+                channel[idx] = (channel[idx] * (1.0 - alpha)
+                                + col[dot, c] * alpha).astype(np.uint8)
+    elif alpha >= 1.0:
+        _put(flat, idx, col.astype(np.uint8))
     else:
-        flat[idx] = (flat[idx] * (1.0 - alpha) + col * alpha).astype(np.uint8)
+        for c in range(3):          # channel by channel: 1-D fancy indexing is the fast kind
+            channel = flat[:, c]
+            channel[idx] = (channel[idx] * (1.0 - alpha) + col[c] * alpha).astype(np.uint8)
+
+
+def _put(flat: np.ndarray, idx: np.ndarray, rgb: np.ndarray) -> None:
+    """``flat[idx] = rgb`` for an (N, 3) image view, ``rgb`` (3,) or (len(idx), 3) uint8, a
+    channel at a time (three times faster than assigning rows); later indices win."""
+    for c in range(3):
+        flat[:, c][idx] = rgb[..., c]
 
 
 def _depth_limit(camera: Camera, raw: np.ndarray) -> np.ndarray:
@@ -176,7 +196,78 @@ def _fixed_line(camera: Camera, a_m: np.ndarray, b_m: np.ndarray, size_px: int) 
 def _draw_fixed_line(img, camera: Camera, depth_buffer, line: _FixedLine, rgb) -> None:
     """Draw a :class:`_FixedLine` in one colour, hidden where ``depth_buffer`` is nearer."""
     shown = line.depth_m <= _depth_limit(camera, depth_buffer.reshape(-1)[line.pixels])
-    _flat(img)[line.dots[shown][line.dots_ok[shown]]] = np.asarray(rgb, float).astype(np.uint8)
+    _put(_flat(img), line.dots[shown][line.dots_ok[shown]],
+         np.asarray(rgb, float).astype(np.uint8))
+
+
+TILE_PAD_PX = 2
+"""Margin round a body's projected bounding box when only the parts of a view holding bodies
+are drawn."""
+
+
+def _gl(matrix: np.ndarray) -> list[float]:
+    return [float(v) for v in np.asarray(matrix).T.ravel()]
+
+
+def _body_rects(camera: Camera, spheres) -> list[tuple[int, int, int, int]] | None:
+    """Pixel rectangles (x0, y0, x1, y1), half-open, that hold each body's image: the bounding
+    box of its bounding spheres' cubes, projected (a convex solid in front of the camera
+    projects inside the hull of its cube's corners), plus :data:`TILE_PAD_PX`. Bodies outside
+    the view get none. None when some body cannot be bounded: unknown extent (meshes), or
+    reaching behind the camera."""
+    if not spheres:
+        return []
+    signs = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], float)
+    counts = np.array([len(r) for _, r in spheres])
+    centres = np.vstack([c for c, _ in spheres])
+    radii = np.concatenate([r for _, r in spheres])
+    if not np.all(np.isfinite(radii)) or not np.all(np.isfinite(centres)):
+        return None
+    corners = centres[:, None, :] + radii[:, None, None] * signs[None]
+    xy, depth, _ = camera.project(corners.reshape(-1, 3))
+    if np.any(depth <= 1e-6) or not np.all(np.isfinite(xy)):
+        return None
+    starts = np.r_[0, np.cumsum(8 * counts)[:-1]]
+    lo = np.floor(np.minimum.reduceat(xy, starts, axis=0)).astype(np.int64) - TILE_PAD_PX
+    hi = np.ceil(np.maximum.reduceat(xy, starts, axis=0)).astype(np.int64) + TILE_PAD_PX + 1
+    lo = np.maximum(lo, 0)
+    hi = np.minimum(hi, [camera.width_px, camera.height_px])
+    keep = np.all(hi > lo, axis=1)
+    return [(int(a), int(b), int(c), int(d))
+            for (a, b), (c, d) in zip(lo[keep], hi[keep])]
+
+
+def _merge_rects(rects, image_cost_px: float) -> list[tuple[int, int, int, int]]:
+    """Merge rectangles while one image of their union costs less than two images (an image
+    costs ``image_cost_px`` plus its pixels); greedy, best saving first."""
+    r = np.array(rects, dtype=np.int64).reshape(-1, 4)
+    while len(r) > 1:
+        x0, y0 = np.minimum.outer(r[:, 0], r[:, 0]), np.minimum.outer(r[:, 1], r[:, 1])
+        x1, y1 = np.maximum.outer(r[:, 2], r[:, 2]), np.maximum.outer(r[:, 3], r[:, 3])
+        area = (r[:, 2] - r[:, 0]) * (r[:, 3] - r[:, 1])
+        saving = (area[:, None] + area[None, :] + image_cost_px
+                  - (x1 - x0) * (y1 - y0)).astype(float)
+        np.fill_diagonal(saving, -np.inf)
+        i, j = np.unravel_index(int(np.argmax(saving)), saving.shape)
+        if saving[i, j] <= 0:
+            break
+        merged = [x0[i, j], y0[i, j], x1[i, j], y1[i, j]]
+        r = np.vstack([np.delete(r, [i, j], axis=0), merged])
+    return [tuple(int(v) for v in row) for row in r]
+
+
+def _sub_projection(projection: np.ndarray, width_px: int, height_px: int,
+                    rect: tuple[int, int, int, int]) -> np.ndarray:
+    """The projection that draws pixels [x0, x1) × [y0, y1) of a ``width_px`` × ``height_px``
+    image (rows from the top) as a whole image of their own: NDC scaled and shifted, depth
+    untouched, so that its pixels and depth values are those of the full image there."""
+    x0, y0, x1, y1 = rect
+    w, h = x1 - x0, y1 - y0
+    shift = np.array([[width_px / w, 0.0, 0.0, (width_px - 2.0 * x0 - w) / w],
+                      [0.0, height_px / h, 0.0, (h - height_px + 2.0 * y0) / h],
+                      [0.0, 0.0, 1.0, 0.0],
+                      [0.0, 0.0, 0.0, 1.0]])
+    return shift @ projection
 
 
 def _nice_length_m(max_m: float) -> float:
@@ -214,6 +305,9 @@ class FrameRenderer:
     ground_z_m : float or None
         Height of the ground's top face (the world's ground is at 0); None leaves the ground
         as the back-end drew it.
+    tiles : bool
+        Have the back-end draw only rectangles round the bodies rather than whole views
+        (when the ground is drawn here; see :meth:`_capture`). False: whole views.
     """
 
     def __init__(self, client: int, body_ids: list[int], colors: np.ndarray,
@@ -221,7 +315,8 @@ class FrameRenderer:
                  renderer: str = "auto", *, camera_target_m=None,
                  camera_distance_m: float | None = None, camera_yaw_deg: float = 30.0,
                  camera_pitch_deg: float = -25.0, footprint_sum_m: float | None = None,
-                 trail_length: int = 45, ground_z_m: float | None = 0.0) -> None:
+                 trail_length: int = 45, ground_z_m: float | None = 0.0,
+                 tiles: bool = True) -> None:
         width, height = (int(v) for v in size)
         if width < 64 or height < 64:
             raise ValueError(f"frame size must be at least 64x64 px, got {width}x{height}")
@@ -266,7 +361,15 @@ class FrameRenderer:
         self.grid_m = _nice_length_m(max(extent, 0.1) / 6.0)
         self._ground_cache: dict[int, tuple] = {}
         self._curve_cache: dict[int, _FixedLine] = {}
+        self._view_images: dict[int, tuple] = {}
+        self._empty_images: dict[int, tuple] = {}
+        self.tiles = bool(tiles)
+        self.last_tiles: dict[int, list | None] = {}
+        """Per camera (``id``), the rectangles its last image was drawn in; None: whole."""
         self._caption_cache: tuple[tuple, np.ndarray] | None = None
+        self._caption_layers: dict[tuple, Image.Image] = {}
+        self._caption_runs: dict[str, list] = {}
+        self._caption_y = 0
         self._trail = np.zeros((int(trail_length), n, 3))
         self._trail_count = 0
         self.backend: RenderClient = open_render_client(renderer)
@@ -328,8 +431,52 @@ class FrameRenderer:
     # --- internals ------------------------------------------------------------------------
 
     def _capture(self, camera: Camera):
-        return self.backend.capture(camera.width_px, camera.height_px, camera.view_gl,
-                                    camera.projection_gl)
+        """The back-end's image of the bodies from ``camera`` (read-only RGB and raw depth).
+
+        With the ground drawn here (``ground_z_m`` set) nothing but the bodies comes from the
+        back-end, and outside them its image is empty: so only rectangles round the bodies are
+        drawn (merged while that is cheaper, see :func:`_merge_rects`), each as an image of
+        its own through a shifted projection (:func:`_sub_projection`: same pixels, depth
+        within one step of the 16-bit EGL buffer), and pasted on an empty image. An image costs
+        the back-end a fixed part plus a part per pixel, mostly PyBullet copying pixels about:
+        eight agents take a few small images instead of the whole view. Kept until the scene
+        changes (:attr:`.backend.RenderClient.scene_version`)."""
+        backend = self.backend
+        w, h = camera.width_px, camera.height_px
+        if self.ground_z_m is None or not self.tiles:
+            return backend.capture(w, h, camera.view_gl, camera.projection_gl)
+        key = id(camera)
+        kept = self._view_images.get(key)
+        if kept is not None and kept[0] == backend.scene_version:
+            return kept[1], kept[2]
+        rects = _body_rects(camera, backend.bounding_spheres())
+        cost_px = backend.IMAGE_COST_PX.get(backend.name, 0)
+        if rects is not None:
+            rects = _merge_rects(rects, cost_px)
+            tiles_px = sum((x1 - x0) * (y1 - y0) for x0, y0, x1, y1 in rects)
+            if len(rects) * cost_px + tiles_px >= cost_px + w * h:
+                rects = None
+        if rects is None:
+            rgb, depth = backend.capture(w, h, camera.view_gl, camera.projection_gl)
+        else:
+            if key not in self._empty_images:
+                empty_rgb = np.empty((h, w, 3), np.uint8)
+                empty_rgb[...] = backend.CLEAR_RGB.get(backend.name, (0, 0, 0))
+                self._empty_images[key] = (empty_rgb, np.full(
+                    (h, w), backend.CLEAR_DEPTH.get(backend.name, 1.0), np.float32))
+            rgb, depth = (a.copy() for a in self._empty_images[key])
+            for rect in rects:
+                x0, y0, x1, y1 = rect
+                tile_rgb, tile_depth = backend.capture(
+                    x1 - x0, y1 - y0, camera.view_gl,
+                    _gl(_sub_projection(camera.projection, w, h, rect)), cache=False)
+                rgb[y0:y1, x0:x1] = tile_rgb
+                depth[y0:y1, x0:x1] = tile_depth
+            rgb.flags.writeable = False
+            depth.flags.writeable = False
+        self._view_images[key] = (backend.scene_version, rgb, depth)
+        self.last_tiles[key] = rects
+        return rgb, depth
 
     def _ground_for(self, camera: Camera):
         """The ground plane as this fixed camera sees it, computed once: the depth-buffer value
@@ -373,7 +520,7 @@ class FrameRenderer:
         img[...] = lit
         background = depth >= lo
         body = np.flatnonzero(~background)           # the bodies: few pixels, copy those
-        _flat(img)[body] = rgb[body // w, body % w]
+        _put(_flat(img), body, rgb[body // w, body % w])
         if drop_shadows and len(pos):
             ang = np.linspace(0.0, 2.0 * np.pi, 33)[:-1]
             disc = np.stack([pos[:, 0:1] + self.ring_radius_m[:, None] * np.cos(ang),
@@ -483,9 +630,10 @@ class FrameRenderer:
         return self._caption_cache[1]
 
     def _draw_caption(self, t_s: float, d_m: float) -> np.ndarray:
+        """The caption strip. Only its digits change from frame to frame: the rest of the line
+        (laid out as one string, so at the same places) is drawn once per layout and kept,
+        and the digit runs are drawn on a copy (PIL's text is the slow part of a frame)."""
         width, h = self.size[0], self.caption_h_px
-        img = Image.new("RGB", (width, h), CAPTION_BG_RGB)
-        draw = ImageDraw.Draw(img)
         pad = max(4, h // 4)
         d_text = f"{d_m:.3f} m" if np.isfinite(d_m) else "-"
         text = f"t = {t_s:.2f} s     min horizontal distance = {d_text}"
@@ -493,13 +641,39 @@ class FrameRenderer:
                    and d_m < self.footprint_sum_m)
         if self.footprint_sum_m is not None:
             text += f"  (overlap below {self.footprint_sum_m:.3f} m)"
-        tb = draw.textbbox((0, 0), "t=0.9", font=self._font)
-        y = (h - (tb[3] - tb[1])) // 2 - tb[1]
-        draw.text((pad, y), text, fill=WARN_RGB if overlap else TEXT_RGB, font=self._font)
         if overlap:
-            x = pad + draw.textlength(text + "   ", font=self._font)
-            draw.text((x, y), "OVERLAP", fill=WARN_RGB, font=self._font)
-        name = "EGL" if self.backend.name == "egl" else "TinyRenderer"
-        draw.text((width - pad - draw.textlength(name, font=self._label_font), y + 1), name,
-                  fill=(140, 140, 140), font=self._label_font)
+            text += "   OVERLAP"
+        fill = WARN_RGB if overlap else TEXT_RGB
+        # Where each run starts depends on the widths before it; the font's digits all have
+        # one width, so a layout holds for every text with its digits in the same places.
+        template = re.sub(r"\d", "0", text)
+        starts = self._caption_runs.get(template)
+        if starts is None:
+            starts = [(pad + self._font.getlength(text[:m.start()]), m.start(), m.end())
+                      for m in re.finditer(r"\d+|\D+", text)]
+            if len(self._caption_runs) >= 64:
+                self._caption_runs.clear()
+            self._caption_runs[template] = starts
+        runs = [(x, text[i:j]) for x, i, j in starts]
+        fixed = (template, fill)
+        layer = self._caption_layers.get(fixed)
+        if layer is None:
+            layer = Image.new("RGB", (width, h), CAPTION_BG_RGB)
+            draw = ImageDraw.Draw(layer)
+            tb = draw.textbbox((0, 0), "t=0.9", font=self._font)
+            self._caption_y = (h - (tb[3] - tb[1])) // 2 - tb[1]
+            for x, run in runs:
+                if not run[0].isdigit():
+                    draw.text((x, self._caption_y), run, fill=fill, font=self._font)
+            name = "EGL" if self.backend.name == "egl" else "TinyRenderer"
+            draw.text((width - pad - draw.textlength(name, font=self._label_font),
+                       self._caption_y + 1), name, fill=(140, 140, 140), font=self._label_font)
+            if len(self._caption_layers) >= 32:
+                self._caption_layers.clear()
+            self._caption_layers[fixed] = layer
+        img = layer.copy()
+        draw = ImageDraw.Draw(img)
+        for x, run in runs:
+            if run[0].isdigit():
+                draw.text((x, self._caption_y), run, fill=fill, font=self._font)
         return np.asarray(img)
