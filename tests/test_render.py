@@ -248,6 +248,71 @@ def test_fixed_line_draws_exactly_what_the_segment_drawer_draws():
             assert expected.any() and np.array_equal(got, expected), (size, trial)
 
 
+def _tiled_and_whole(world, renderer, size=(640, 400), edge_body=False):
+    """Both views of a FrameRenderer drawn in tiles and whole, after a sync; with
+    ``edge_body``, a sphere is added first on the top view's right edge."""
+    colors = agent_colors(len(world.body_ids))
+    with FrameRenderer(world.client, world.body_ids, colors, circle_curve(), size=size,
+                       renderer=renderer) as fr:
+        if edge_body:
+            cam = fr.top_camera
+            depth = np.full((cam.height_px, cam.width_px), cam.eye_m[2] - 1.5)
+            edge = cam.unproject(depth)[cam.height_px // 2, cam.width_px - 1]
+            world.add_marker_bodies(edge[None], 0.1, agent_colors(1))
+        fr.backend.sync(world.client, fr.ground_z_m)
+        out = []
+        for view in fr.views.values():
+            cam = view.camera
+            tiled = fr._capture(cam)
+            tiles = fr.last_tiles[id(cam)]
+            whole = fr.backend.capture(cam.width_px, cam.height_px, cam.view_gl,
+                                       cam.projection_gl, cache=False)
+            out.append((view.name, tiles, tiled, whole))
+        return out
+
+
+def test_tiles_draw_what_the_whole_view_draws(world, renderer):
+    """Only rectangles round the bodies are drawn (the ground is drawn by the frame), through
+    shifted projections: the same pixels as the whole view, depth within one 16-bit step,
+    for spheres, a tilted multi-link URDF body and a body partly outside the view."""
+    world.add_marker_bodies(np.array([[0.8, 0.1, 1.2], [-0.6, 0.5, 2.0], [0.0, -0.7, 0.7],
+                                      [1.6, 0.0, 1.5]]), 0.1, agent_colors(4))
+    if CRAZYFLIE_URDF.exists():
+        world.body_ids.append(p.loadURDF(
+            str(CRAZYFLIE_URDF), [0.3, 0.4, 1.4], p.getQuaternionFromEuler([0.5, -0.4, 1.0]),
+            globalScaling=3.0, physicsClientId=world.client))
+    views = _tiled_and_whole(world, renderer, edge_body=True)
+    for name, tiles, (rgb_t, depth_t), (rgb_w, depth_w) in views:
+        assert tiles, name                                  # drawn in tiles, not whole
+        if name == "top":                                   # the edge body is cut, not lost
+            assert (depth_w[:, -1] < 0.999).any() and (depth_t[:, -1] < 0.999).any()
+        h, w = depth_w.shape
+        assert sum((x1 - x0) * (y1 - y0) for x0, y0, x1, y1 in tiles) < 0.6 * w * h
+        body = depth_w < 0.999
+        assert body.mean() > 0.003
+        assert np.array_equal(body, depth_t < 0.999) or (body != (depth_t < 0.999)).sum() <= 3
+        assert np.abs(depth_t.astype(float) - depth_w)[body].max() <= 2.0 ** -16 + 1e-6
+        differ = np.abs(rgb_t.astype(int) - rgb_w).sum(axis=-1) > 3
+        assert differ.sum() <= 3, (name, differ.sum())
+
+
+def test_unbounded_bodies_are_drawn_whole(world, tmp_path):
+    """A mesh body's extent is not known: its views are drawn whole."""
+    obj = tmp_path / "cube.obj"
+    obj.write_text("\n".join(["v -1 -1 -1", "v 1 -1 -1", "v 1 1 -1", "v -1 1 -1", "v -1 -1 1",
+                              "v 1 -1 1", "v 1 1 1", "v -1 1 1", "f 1 3 2", "f 1 4 3",
+                              "f 5 6 7", "f 5 7 8", "f 1 2 6", "f 1 6 5", "f 2 3 7", "f 2 7 6",
+                              "f 3 4 8", "f 3 8 7", "f 4 1 5", "f 4 5 8"]) + "\n")
+    world.add_marker_bodies(np.array([[0.8, 0.1, 1.2]]), 0.1, agent_colors(1))
+    vis = p.createVisualShape(p.GEOM_MESH, fileName=str(obj), meshScale=[0.1] * 3,
+                              rgbaColor=[0, 1, 0, 1], physicsClientId=world.client)
+    world.body_ids.append(p.createMultiBody(0.0, -1, vis, [-0.5, 0.2, 1.5],
+                                            physicsClientId=world.client))
+    for name, tiles, (rgb_t, depth_t), (rgb_w, depth_w) in _tiled_and_whole(world, "tiny"):
+        assert tiles is None, name
+        assert np.array_equal(depth_t, depth_w) and np.array_equal(rgb_t, rgb_w)
+
+
 def test_mirror_reproduces_the_worlds_geometry(world):
     """The render client's copies give the same depth image as rendering the world's own
     client (TinyRenderer both), including a multi-shape URDF body at a tilted attitude."""
