@@ -1,8 +1,21 @@
-"""Rendering speed: frames per second of FrameRenderer per renderer, frame size and particles.
+"""Rendering speed: FrameRenderer per renderer, frame size and particles; full runs with video.
 
-Run: ``python bench/render_speed.py`` (headless). Prints a table; also the time of one bare
-``getCameraImage`` at the full frame size (the back-end alone, no mirror, overlays or second
-view) and the MP4 writer's throughput. Speed is measured here, never asserted in tests.
+Run: ``python bench/render_speed.py`` (headless; about 3 minutes on 2 cores). Prints tables:
+
+1. ``FrameRenderer.render``, 8 agents moving every frame (so no frame repeats an earlier
+   state and the back-end's cache never answers): median ms per frame over ``--frames``
+   frames, and fps = 1000 / ms. Sizes are of the whole frame: two views side by side, each
+   half the width, above a caption strip. ``images`` is the back-end images drawn per frame
+   (rectangles round the bodies, see ``FrameRenderer._capture``); ``view image`` is one
+   back-end image of one whole view, what a frame would pay PyBullet per view without them.
+2. Full runs: ``paper_motion_8`` for 10 simulated seconds, video at 30 fps, whole frame
+   640x480 and 1280x480 (the scenarios' default), each renderer, and without video; median of
+   ``--runs`` runs: wall time, real-time factor (simulated / wall time), and the wall time per
+   video frame above the run without video.
+3. The MP4 writer's throughput.
+
+The machine is shared: each number is a median, and the runs of table 2 are interleaved so
+that a busy spell spreads over all of them. Speed is measured here, never asserted in tests.
 """
 
 from __future__ import annotations
@@ -15,8 +28,14 @@ from pathlib import Path
 
 import numpy as np
 
+from bullet_swarm import scenario as scenario_mod
+from bullet_swarm.outputs import run_and_save
 from bullet_swarm.render import FrameRenderer, RenderBackendError, VideoWriter
 from bullet_swarm.world import World, agent_colors
+
+RUN_SCENARIO = "paper_motion_8"
+RUN_DURATION_S = 10.0
+RUN_FPS = 30
 
 
 def _scene(n_agents: int):
@@ -30,8 +49,9 @@ def _positions(s: np.ndarray) -> np.ndarray:
     return np.column_stack([np.cos(s), 0.2 * np.sin(2 * s), 1.5 - np.sin(s)])
 
 
-def time_renderer(renderer: str, size, n_particles: int, frames: int, n_agents: int):
-    """Median ms per frame of FrameRenderer.render and of one bare full-size image."""
+def time_renderer(renderer: str, size, n_particles: int, frames: int, n_agents: int) -> dict:
+    """Median ms per frame of FrameRenderer.render, back-end images per frame, and the median
+    ms of one whole-view image."""
     curve, s0 = _scene(n_agents)
     rng = np.random.default_rng(0)
     with World() as world:
@@ -41,8 +61,8 @@ def time_renderer(renderer: str, size, n_particles: int, frames: int, n_agents: 
                            footprint_sum_m=0.132) as fr:
             if fr.backend.name != renderer:
                 raise RenderBackendError(f"{renderer} unavailable")
-            times = []
-            for k in range(frames + 2):
+            times, images = [], []
+            for k in range(frames + 3):
                 pos = _positions(s0 + 0.02 * k)
                 world.set_positions(ids, pos)
                 parts = None
@@ -50,16 +70,34 @@ def time_renderer(renderer: str, size, n_particles: int, frames: int, n_agents: 
                     parts = (pos[rng.integers(0, n_agents, n_particles)]
                              + rng.normal(0.0, 0.04, (n_particles, 3)) * [1, 1, 0]
                              - [0, 0, 1] * rng.uniform(0.05, 0.8, (n_particles, 1)))
+                drawn = fr.backend.images_drawn
                 t0 = time.perf_counter()
                 fr.render(k / 30, pos, 0.3, parts)
                 times.append(time.perf_counter() - t0)
+                images.append(fr.backend.images_drawn - drawn)
             cam = fr.perspective_camera
-            bare = []
-            for _ in range(5):
+            whole = []
+            for _ in range(6):
                 t0 = time.perf_counter()
-                fr.backend.capture(size[0], size[1], cam.view_gl, cam.projection_gl)
-                bare.append(time.perf_counter() - t0)
-    return 1e3 * float(np.median(times[2:])), 1e3 * float(np.median(bare[1:]))
+                fr.backend.capture(cam.width_px, cam.height_px, cam.view_gl, cam.projection_gl,
+                                   cache=False)
+                whole.append(time.perf_counter() - t0)
+    return {"ms_per_frame": 1e3 * float(np.median(times[3:])),
+            "images_per_frame": float(np.mean(images[3:])),
+            "view_image_ms": 1e3 * float(np.median(whole[1:]))}
+
+
+def time_run(renderer: str | None, size) -> dict:
+    """One full run of RUN_SCENARIO with video (renderer None: without video)."""
+    sc = scenario_mod.load(RUN_SCENARIO)
+    sc = scenario_mod.with_overrides(sc, **{
+        "duration_s": RUN_DURATION_S, "video.enabled": renderer is not None,
+        "video.renderer": renderer, "video.size": list(size), "video.fps": RUN_FPS})
+    with tempfile.TemporaryDirectory() as tmp:
+        result = run_and_save(sc, Path(tmp), progress=False, plots=False)
+    return {"wall_s": result.summary["wall_time_s"],
+            "rtf": result.summary["real_time_factor"],
+            "frames": result.summary.get("video_frames", 0)}
 
 
 def time_video(size, frames: int) -> float:
@@ -76,35 +114,73 @@ def time_video(size, frames: int) -> float:
         return frames / (time.perf_counter() - t0)
 
 
-def main(renderers=("egl", "tiny"), sizes=((640, 480), (1280, 720)), particles=(0, 5000),
-         frames: int = 20, n_agents: int = 8) -> list[dict]:
+def frame_table(renderers, sizes, particles, frames: int, n_agents: int) -> list[dict]:
     rows = []
-    print(f"FrameRenderer, {n_agents} agents, median of {frames} frames "
-          f"(two views of half the width each, overlays, caption)")
+    print(f"FrameRenderer.render, {n_agents} agents, median of {frames} frames; size = whole "
+          f"frame (two views of half the width each), overlays and caption included")
     print(f"{'renderer':8} {'size':>9} {'particles':>9} {'ms/frame':>9} {'fps':>6} "
-          f"{'bare image ms':>14}")
+          f"{'images':>7} {'view image ms':>14}")
     for renderer in renderers:
         for size in sizes:
             for n_p in particles:
                 try:
-                    ms, bare_ms = time_renderer(renderer, size, n_p, frames, n_agents)
+                    r = time_renderer(renderer, size, n_p, frames, n_agents)
                 except RenderBackendError as err:
                     print(f"{renderer:8} skipped: {err}")
                     break
-                rows.append({"renderer": renderer, "size": size, "particles": n_p,
-                             "ms_per_frame": ms, "bare_image_ms": bare_ms})
-                print(f"{renderer:8} {size[0]:>4}x{size[1]:<4} {n_p:>9} {ms:>9.1f} "
-                      f"{1e3 / ms:>6.1f} {bare_ms:>14.1f}", flush=True)
+                rows.append({"renderer": renderer, "size": size, "particles": n_p, **r})
+                print(f"{renderer:8} {size[0]:>4}x{size[1]:<4} {n_p:>9} "
+                      f"{r['ms_per_frame']:>9.1f} {1e3 / r['ms_per_frame']:>6.1f} "
+                      f"{r['images_per_frame']:>7.1f} {r['view_image_ms']:>14.1f}", flush=True)
+    return rows
+
+
+def run_table(renderers, sizes, runs: int) -> list[dict]:
+    configs = [(None, sizes[0])] + [(r, s) for r in renderers for s in sizes]
+    results: dict = {c: [] for c in configs}
+    for _ in range(runs):                                   # interleaved: see the docstring
+        for c in configs:
+            try:
+                results[c].append(time_run(*c))
+            except RenderBackendError as err:
+                print(f"{c[0]} skipped: {err}")
+    print(f"\nFull runs: {RUN_SCENARIO}, {RUN_DURATION_S:g} simulated s, video {RUN_FPS} fps "
+          f"(size = whole frame), median of {runs} runs")
+    print(f"{'video':13} {'wall s':>7} {'real-time factor':>17} {'frames':>7} "
+          f"{'ms/frame over no video':>23}")
+    base = float(np.median([r["wall_s"] for r in results[configs[0]]]))
+    rows = []
+    for c in configs:
+        if not results[c]:
+            continue
+        wall = float(np.median([r["wall_s"] for r in results[c]]))
+        rtf = float(np.median([r["rtf"] for r in results[c]]))
+        frames = results[c][0]["frames"]
+        label = "none" if c[0] is None else f"{c[0]} {c[1][0]}x{c[1][1]}"
+        extra = f"{1e3 * (wall - base) / frames:>23.1f}" if frames else f"{'-':>23}"
+        print(f"{label:13} {wall:>7.2f} {rtf:>17.2f} {frames:>7} {extra}", flush=True)
+        rows.append({"renderer": c[0], "size": c[1], "wall_s": wall, "rtf": rtf,
+                     "frames": frames})
+    return rows
+
+
+def main(renderers=("egl", "tiny"), sizes=((640, 480), (1280, 720)), particles=(0, 5000),
+         frames: int = 30, n_agents: int = 8, runs: int = 3,
+         run_sizes=((640, 480), (1280, 480))) -> dict:
+    out = {"frames": frame_table(renderers, sizes, particles, frames, n_agents)}
+    if runs:
+        out["runs"] = run_table(renderers, run_sizes, runs)
     print("\nVideoWriter (libx264 veryfast, crf 20), write + close:")
     for size in sizes:
         print(f"  {size[0]}x{size[1]}: {time_video(size, 60):.0f} frames/s")
-    return rows
+    return out
 
 
 if __name__ == "__main__":
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--frames", type=int, default=20)
+    ap.add_argument("--frames", type=int, default=30, help="frames per row of table 1")
     ap.add_argument("--agents", type=int, default=8)
+    ap.add_argument("--runs", type=int, default=3, help="runs per row of table 2 (0: none)")
     args = ap.parse_args()
-    main(frames=args.frames, n_agents=args.agents)
+    main(frames=args.frames, n_agents=args.agents, runs=args.runs)
     sys.exit(0)
