@@ -29,6 +29,8 @@ COLUMNS = [
     ("downwash_altitude_loss_max_m", "worst altitude loss under downwash (cm)", 1e2, "{:.1f}"),
     ("path_error_mean_m", "path error mean (cm)", 1e2, "{:.1f}"),
     ("path_error_p95_m", "path error p95 (cm)", 1e2, "{:.1f}"),
+    ("path_error_free_p95_m", "path error p95 outside jams (cm)", 1e2, "{:.1f}"),
+    ("free_fraction", "time outside jams (%)", 1e2, "{:.0f}"),
     ("slack_activations", "slack activations", 1.0, "{:d}"),
     ("solve_time_median_s", "MPC solve median (ms)", 1e3, "{:.3f}"),
 ]

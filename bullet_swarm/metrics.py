@@ -99,6 +99,25 @@ def downwash(t_s: np.ndarray, positions_m: np.ndarray, curve_point_m: np.ndarray
             "downwash_altitude_loss_per_drone_m": [float(x) for x in loss]}
 
 
+# Outside the jams: an agent is "free" when no other agent has come within JAM_RANGE_M of it
+# horizontally during the last JAM_RECOVERY_S (time for the field to bring it back: from 0.2 m
+# off the curve to 1 cm takes about 2.5 s at v_r = 0.1 m/s, k_f = 30 1/m; 5 s leaves margin).
+JAM_RANGE_M = 0.4
+JAM_RECOVERY_S = 5.0
+
+
+def free_mask(t_s: np.ndarray, positions_m: np.ndarray, dt_s: float) -> np.ndarray:
+    """(T, n) True where an agent is outside any jam (see JAM_RANGE_M, JAM_RECOVERY_S)."""
+    n = positions_m.shape[1]
+    h = np.linalg.norm(positions_m[:, :, None, :2] - positions_m[:, None, :, :2], axis=-1)
+    h[:, np.arange(n), np.arange(n)] = np.inf
+    jam = (h.min(axis=2) < JAM_RANGE_M).astype(int)
+    k = max(1, int(round(JAM_RECOVERY_S / dt_s)))
+    c = np.vstack([np.zeros((1, n), int), np.cumsum(jam, axis=0)])
+    recent = c[1:] - c[np.maximum(np.arange(1, len(t_s) + 1) - k, 0)]
+    return (recent == 0) & (t_s[:, None] >= JAM_RECOVERY_S)
+
+
 def summarise(log: dict, footprint_radius_m: float, dt_s: float) -> dict:
     """All metrics of a run from its log (see ``log.TrajectoryLog.arrays`` for the keys)."""
     pos = log["positions_m"]
@@ -122,6 +141,11 @@ def summarise(log: dict, footprint_radius_m: float, dt_s: float) -> dict:
             if overlap.any() else None,
         })
     out.update(path_following(t, log["curve_distance_m"]))
+    if pos.shape[1] > 1 and len(t):
+        free = free_mask(t, pos, dt_s)
+        d = log["curve_distance_m"][free]
+        out["free_fraction"] = float(free.mean())
+        out["path_error_free_p95_m"] = float(np.percentile(d, 95)) if d.size else None
     if "downwash_impulse_Ns" in log and len(t):
         out.update(downwash(t, pos, log["curve_point_m"], log["downwash_impulse_Ns"],
                             log["downwash_hits"], dt_s))
