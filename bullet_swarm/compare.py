@@ -107,13 +107,16 @@ def main(argv=None) -> int:
     ap.add_argument("--model", choices=scenario_mod.MODELS)
     ap.add_argument("--out", type=Path, help="comparison folder (default: videos/compare-...)")
     ap.add_argument("--no-video", action="store_true")
+    ap.add_argument("--fps", type=int, help="video frames per simulated second")
+    ap.add_argument("--renderer", choices=scenario_mod.RENDERERS)
     ap.add_argument("--quiet", action="store_true")
     args = ap.parse_args(argv)
     try:
         base = scenario_mod.load(args.scenario)
         variants = {m: scenario_mod.with_overrides(base, **{
             "avoidance.method": m, "duration_s": args.duration, "seed": args.seed,
-            "model": args.model, "video.enabled": False if args.no_video else None})
+            "model": args.model, "video.enabled": False if args.no_video else None,
+            "video.fps": args.fps, "video.renderer": args.renderer})
             for m in args.avoidance}
     except ScenarioError as exc:
         print(f"error: {exc}", file=sys.stderr)
