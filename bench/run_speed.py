@@ -2,8 +2,9 @@
 
     python bench/run_speed.py [--seconds 20] [--scenario paper_motion_8]
 
-Rows: the scenario with the point-mass and the quadrotor model (MPC, field, ORCA, physics; no
-video), then 1, 8 and 32 drones hovering (physics + inner loop only, from hover_speed.py).
+Rows: the scenario with the point-mass model, the quadrotor model without and with air
+particles (MPC, field, ORCA, physics, downwash; no video), then 1, 8 and 32 drones hovering
+(physics + inner loop only, from hover_speed.py).
 """
 
 from __future__ import annotations
@@ -30,12 +31,13 @@ def main() -> None:
     print(f"# {platform.machine()}, {time.strftime('%Y-%m-%d')}, {args.seconds:g} s simulated each")
     print("| run | model | real-time factor | wall s | ms per control tick |")
     print("|---|---|---:|---:|---:|")
-    for model in ("point-mass", "quadrotor"):
+    for model, particles in (("point-mass", False), ("quadrotor", False), ("quadrotor", True)):
         sc = scenario.with_overrides(base, model=model, duration_s=args.seconds,
-                                     **{"video.enabled": False})
+                                     **{"video.enabled": False, "downwash.enabled": particles})
         r = sim.simulate(sc, progress=False)
         ticks = r.summary["ticks"]
-        print(f"| {sc.name} ({sc.agents.count} agents, {sc.avoidance.method}) | {model} | "
+        label = model + (" + particles" if particles else "")
+        print(f"| {sc.name} ({sc.agents.count} agents, {sc.avoidance.method}) | {label} | "
               f"{r.summary['real_time_factor']:.2f}x | {r.wall_time_s:.1f} | "
               f"{1e3 * r.wall_time_s / ticks:.2f} |")
     for n in (1, 8, 32):
