@@ -198,44 +198,58 @@ class AgentMPC:
 
     # ------------------------------------------------------------------ data
     def problem_data(self, x0, x_ref, normals, offsets, u_prev):
-        """Numbers of the QP for one solve (also used by tests and benchmarks).
+        """Numbers of the QP for one solve, or for a batch of agents at once.
 
         x0 (6,) measured [p, v]; x_ref (N, 6) reference for k = 1..N; normals (N, M, d) and
         offsets (N, M) the ORCA rows (NaN offset = empty slot); u_prev (3,) previous command.
-        Returns g (nz,), the nonzeros of A (CasADi's order), lba, uba.
+        Each may carry a leading batch axis (B, ...) (agents with the same parameters).
+        Returns g (nz,), the nonzeros of A (CasADi's order), lba, uba (with the batch axis
+        when given one).
         """
+        x0 = np.asarray(x0, float)
+        single = x0.ndim == 1
+        if single:
+            x0, x_ref, u_prev = x0[None], np.asarray(x_ref, float)[None], np.asarray(u_prev)[None]
+            normals, offsets = np.asarray(normals, float)[None], np.asarray(offsets, float)[None]
+        out = self._batch_data(x0, np.asarray(x_ref, float), normals, offsets,
+                               np.asarray(u_prev, float))
+        return tuple(o[0] for o in out) if single else out
+
+    def _batch_data(self, x0, x_ref, normals, offsets, u_prev):
         p, n = self.p, self.p.horizon
-        x0, x_ref = np.asarray(x0, float), np.asarray(x_ref, float)
-        p0, v0 = x0[:3], x0[3:]
+        b = x0.shape[0]
+        p0, v0 = x0[:, :3], x0[:, 3:]
         k = np.arange(1, n + 1)[:, None]
-        p_free = (p0 + k * p.dt_s * v0).ravel()
+        p_free = (p0[:, None, :] + k * p.dt_s * v0[:, None, :]).reshape(b, -1)
         v_free = np.tile(v0, n)
-        ep = p_free - x_ref[:, :3].ravel()
-        ev = v_free - x_ref[:, 3:].ravel()
-        g_u = 2 * (self._Sp.T @ (self._qp * ep) + self._Sv.T @ (self._qv * ev))
-        g_u[:3] -= 2 * self._dr0 * np.asarray(u_prev, float)
-        g = np.concatenate([g_u, self._g_slack])
-        a_nz = self._a_nz_base.copy()
+        ep = p_free - x_ref[:, :, :3].reshape(b, -1)
+        ev = v_free - x_ref[:, :, 3:].reshape(b, -1)
+        g_u = 2 * ((self._qp * ep) @ self._Sp + (self._qv * ev) @ self._Sv)
+        g_u[:, :3] -= 2 * self._dr0 * u_prev
+        g = np.concatenate([g_u, np.broadcast_to(self._g_slack, (b, self.n_slack))], axis=1)
+        a_nz = np.tile(self._a_nz_base, (b, 1))
         n_orca = n * p.max_rows if self.n_slack else 0
         # |v(k)| <= v_max, widened where a measured |v0| > v_max cannot be brought back within
         # k steps at full deceleration (so the problem stays feasible: braking satisfies it).
         reach = (k * p.dt_s * p.u_max_mps2).repeat(3)
         v_hi = np.maximum(p.v_max_mps, v_free - reach)
         v_lo = np.minimum(-p.v_max_mps, v_free + reach)
-        lba = np.concatenate([v_lo - v_free, np.full(n_orca, INACTIVE_ROW_LOWER)])
-        uba = np.concatenate([v_hi - v_free, np.full(n_orca, np.inf)])
+        lba = np.concatenate([v_lo - v_free, np.full((b, n_orca), INACTIVE_ROW_LOWER)], axis=1)
+        uba = np.concatenate([v_hi - v_free, np.full((b, n_orca), np.inf)], axis=1)
         if self.n_slack:
             m, d = p.max_rows, p.orca_dims
-            normals = np.asarray(normals, float).reshape(n, -1, d)[:, :m]
-            offsets = np.asarray(offsets, float).reshape(n, -1)[:, :m]
+            normals = normals.reshape(b, n, -1, d)[:, :, :m]
+            offsets = offsets.reshape(b, n, -1)[:, :, :m]
             used = np.isfinite(offsets)
-            nrm = np.zeros((n, m, d))
-            nrm[:, :normals.shape[1]] = np.where(used[..., None], normals, 0.0)
-            a_nz[self._orca_nz] = p.dt_s * nrm[self._orca_src]
-            low = np.full((n, m), INACTIVE_ROW_LOWER)
-            low[:, :offsets.shape[1]] = np.where(used, offsets - nrm[:, :offsets.shape[1]]
-                                                 @ v0[:d], INACTIVE_ROW_LOWER)
-            lba[3 * n:] = low.ravel()
+            k_used = offsets.shape[2]
+            nrm = np.zeros((b, n, m, d))
+            nrm[:, :, :k_used] = np.where(used[..., None], normals, 0.0)
+            a_nz[:, self._orca_nz] = p.dt_s * nrm[(slice(None),) + self._orca_src]
+            low = np.full((b, n, m), INACTIVE_ROW_LOWER)
+            low[:, :, :k_used] = np.where(
+                used, offsets - np.einsum("bkmd,bd->bkm", nrm[:, :, :k_used], v0[:, :d]),
+                INACTIVE_ROW_LOWER)
+            lba[:, 3 * n:] = low.reshape(b, -1)
         return g, a_nz, lba, uba
 
     def dense_constraints(self, a_nz) -> np.ndarray:
@@ -261,7 +275,12 @@ class AgentMPC:
             normals = np.zeros((n, 0, max(self.p.orca_dims, 1)))
             offsets = np.zeros((n, 0))
         u_prev = np.zeros(3) if u_prev is None else u_prev
-        g, a_nz, lba, uba = self.problem_data(x0, x_ref, normals, offsets, u_prev)
+        data = self.problem_data(x0, x_ref, normals, offsets, u_prev)
+        return self.solve_data(np.asarray(x0, float)[3:], *data)
+
+    def solve_data(self, v0, g, a_nz, lba, uba) -> MPCResult:
+        """Solve the QP with numbers from :meth:`problem_data` (v0: measured velocity, m/s)."""
+        n = self.p.horizon
         s = self._slices
         self._P[s[0]:s[1]], self._P[s[1]:s[2]] = g, a_nz
         self._P[s[2]:s[3]], self._P[s[3]:s[4]] = lba, uba
@@ -282,7 +301,7 @@ class AgentMPC:
                       and np.all(z <= self._ubx + tol))
         if not ok:
             self._z[:] = 0.0
-            u = self._brake(np.asarray(x0, float)[3:])
+            u = self._brake(v0)
             return MPCResult(u, np.tile(u, (n, 1)), 0.0, False, dt)
         u_plan = z[:self.n_u].reshape(n, 3)
         slack = float(z[self.n_u:].max()) if self.n_slack else 0.0
@@ -293,3 +312,16 @@ class AgentMPC:
         """A·z for the nonzeros ``a_nz`` (CasADi's order)."""
         return np.bincount(self._a_rows, weights=a_nz * z[self._a_cols],
                            minlength=self._a_shape[0])
+
+
+def solve_swarm(controllers: list[AgentMPC], x0, x_ref, normals, offsets, u_prev
+                ) -> list[MPCResult]:
+    """Every agent's own solve, with the problems' numbers built in one batch.
+
+    The agents' problems stay separate (one solver per agent, each with its own warm start);
+    only the numpy work of filling them is shared, since all agents have the same parameters.
+    x0 (n, 6), x_ref (n, N, 6), normals (n, N, M, d), offsets (n, N, M), u_prev (n, 3).
+    """
+    g, a_nz, lba, uba = controllers[0].problem_data(x0, x_ref, normals, offsets, u_prev)
+    return [c.solve_data(x0[i, 3:], g[i], a_nz[i], lba[i], uba[i])
+            for i, c in enumerate(controllers)]

@@ -18,7 +18,7 @@ from . import metrics
 from .avoidance import AvoidanceParams, right_hand_bias, select_neighbours, swarm_rows
 from .field import horizon_reference
 from .log import TrajectoryLog
-from .mpc import AgentMPC, MPCParams
+from .mpc import AgentMPC, MPCParams, solve_swarm
 from .pointmass import PointMassFleet
 from .scenario import Scenario
 from .world import World, agent_colors
@@ -164,15 +164,15 @@ def simulate(sc: Scenario, *, progress: bool = True,
                 bias = right_hand_bias(p, here.tangent, av)
                 nbrs = select_neighbours(p, av)
                 normals, offsets = swarm_rows(p, v, nbrs, av, sc.mpc.N, dt)
-                u = np.zeros((n, 3))
-                solve_t, slack, ok = np.zeros(n), np.zeros(n), np.ones(n, bool)
-                for i in range(n):
-                    x_ref = np.concatenate([ref.positions_m[i, 1:] + bias[i] * lead,
-                                            ref.velocities_mps[i, 1:] + bias[i]], axis=1)
-                    res = controllers[i].solve(np.concatenate([p[i], v[i]]), x_ref, normals[i],
-                                               offsets[i], u_prev[i])
-                    u[i], solve_t[i], slack[i], ok[i] = (res.u_mps2, res.solve_time_s,
-                                                         res.slack_max_mps, res.success)
+                x_ref = np.concatenate(
+                    [ref.positions_m[:, 1:] + bias[:, None, :] * lead,
+                     ref.velocities_mps[:, 1:] + bias[:, None, :]], axis=2)  # (n, N, 6)
+                results = solve_swarm(controllers, np.concatenate([p, v], axis=1), x_ref,
+                                      normals, offsets, u_prev)
+                u = np.array([r.u_mps2 for r in results])
+                solve_t = np.array([r.solve_time_s for r in results])
+                slack = np.array([r.slack_max_mps for r in results])
+                ok = np.array([r.success for r in results])
                 fleet.step(u, dt)
                 u_prev = u
                 if particles is not None:

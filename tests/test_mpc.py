@@ -147,3 +147,13 @@ def test_single_agent_stays_within_2cm_of_paper_curve():
     t, d = r.log["t_s"], r.log["curve_distance_m"][:, 0]
     assert d[t > 10.0].max() < 0.02
     assert r.summary["solver_failures"] == 0
+
+
+def test_batched_problem_data_equals_one_agent_at_a_time():
+    mpc = AgentMPC(MPCParams(orca_dims=2))
+    rng = np.random.default_rng(9)
+    probs = [random_problem(rng) for _ in range(5)]
+    batch = mpc.problem_data(*(np.stack([pr[j] for pr in probs]) for j in range(5)))
+    for i, pr in enumerate(probs):
+        for got, want in zip(batch, mpc.problem_data(*pr)):
+            np.testing.assert_allclose(got[i], want, rtol=1e-13, atol=1e-15)
