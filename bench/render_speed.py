@@ -9,9 +9,10 @@ Run: ``python bench/render_speed.py`` (headless; about 3 minutes on 2 cores). Pr
    (rectangles round the bodies, see ``FrameRenderer._capture``); ``view image`` is one
    back-end image of one whole view, what a frame would pay PyBullet per view without them.
 2. Full runs: ``paper_motion_8`` for 10 simulated seconds, video at 30 fps, whole frame
-   640x480 and 1280x480 (the scenarios' default), each renderer, and without video; median of
-   ``--runs`` runs: wall time, real-time factor (simulated / wall time), and the wall time per
-   video frame above the run without video.
+   640x480 and 1280x480 (the scenarios' default), each renderer, frames drawn in a worker
+   process (``worker``, the default) or in the simulation's process (``here``), and without
+   video; median of ``--runs`` runs: wall time, real-time factor (simulated / wall time), and
+   the wall time per video frame above the run without video.
 3. The MP4 writer's throughput.
 
 The machine is shared: each number is a median, and the runs of table 2 are interleaved so
@@ -29,7 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from bullet_swarm import scenario as scenario_mod
-from bullet_swarm.outputs import run_and_save
+from bullet_swarm.outputs import VideoRecorder, run_and_save
 from bullet_swarm.render import FrameRenderer, RenderBackendError, VideoWriter
 from bullet_swarm.world import World, agent_colors
 
@@ -87,14 +88,20 @@ def time_renderer(renderer: str, size, n_particles: int, frames: int, n_agents: 
             "view_image_ms": 1e3 * float(np.median(whole[1:]))}
 
 
-def time_run(renderer: str | None, size) -> dict:
-    """One full run of RUN_SCENARIO with video (renderer None: without video)."""
+def time_run(renderer: str | None, size, background: bool = True) -> dict:
+    """One full run of RUN_SCENARIO with video (renderer None: without video), drawn in a
+    worker process or in this one."""
     sc = scenario_mod.load(RUN_SCENARIO)
     sc = scenario_mod.with_overrides(sc, **{
         "duration_s": RUN_DURATION_S, "video.enabled": renderer is not None,
         "video.renderer": renderer, "video.size": list(size), "video.fps": RUN_FPS})
-    with tempfile.TemporaryDirectory() as tmp:
-        result = run_and_save(sc, Path(tmp), progress=False, plots=False)
+    default = VideoRecorder.BACKGROUND
+    VideoRecorder.BACKGROUND = background
+    try:
+        with tempfile.TemporaryDirectory() as tmp:
+            result = run_and_save(sc, Path(tmp), progress=False, plots=False)
+    finally:
+        VideoRecorder.BACKGROUND = default
     return {"wall_s": result.summary["wall_time_s"],
             "rtf": result.summary["real_time_factor"],
             "frames": result.summary.get("video_frames", 0)}
@@ -136,7 +143,8 @@ def frame_table(renderers, sizes, particles, frames: int, n_agents: int) -> list
 
 
 def run_table(renderers, sizes, runs: int) -> list[dict]:
-    configs = [(None, sizes[0])] + [(r, s) for r in renderers for s in sizes]
+    configs = [(None, sizes[0], False)] + [(r, s, bg) for r in renderers for s in sizes
+                                           for bg in (True, False)]
     results: dict = {c: [] for c in configs}
     for _ in range(runs):                                   # interleaved: see the docstring
         for c in configs:
@@ -146,7 +154,7 @@ def run_table(renderers, sizes, runs: int) -> list[dict]:
                 print(f"{c[0]} skipped: {err}")
     print(f"\nFull runs: {RUN_SCENARIO}, {RUN_DURATION_S:g} simulated s, video {RUN_FPS} fps "
           f"(size = whole frame), median of {runs} runs")
-    print(f"{'video':13} {'wall s':>7} {'real-time factor':>17} {'frames':>7} "
+    print(f"{'video':20} {'wall s':>7} {'real-time factor':>17} {'frames':>7} "
           f"{'ms/frame over no video':>23}")
     base = float(np.median([r["wall_s"] for r in results[configs[0]]]))
     rows = []
@@ -156,11 +164,12 @@ def run_table(renderers, sizes, runs: int) -> list[dict]:
         wall = float(np.median([r["wall_s"] for r in results[c]]))
         rtf = float(np.median([r["rtf"] for r in results[c]]))
         frames = results[c][0]["frames"]
-        label = "none" if c[0] is None else f"{c[0]} {c[1][0]}x{c[1][1]}"
+        label = ("none" if c[0] is None else
+                 f"{c[0]} {c[1][0]}x{c[1][1]} {'worker' if c[2] else 'here'}")
         extra = f"{1e3 * (wall - base) / frames:>23.1f}" if frames else f"{'-':>23}"
-        print(f"{label:13} {wall:>7.2f} {rtf:>17.2f} {frames:>7} {extra}", flush=True)
-        rows.append({"renderer": c[0], "size": c[1], "wall_s": wall, "rtf": rtf,
-                     "frames": frames})
+        print(f"{label:20} {wall:>7.2f} {rtf:>17.2f} {frames:>7} {extra}", flush=True)
+        rows.append({"renderer": c[0], "size": c[1], "worker": c[2], "wall_s": wall,
+                     "rtf": rtf, "frames": frames})
     return rows
 
 

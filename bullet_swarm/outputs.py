@@ -36,33 +36,61 @@ def save_log(path: Path, log: dict) -> None:
 
 
 class VideoRecorder:
-    """Renders a frame every 1/fps simulated seconds (the latest tick's state) into an MP4."""
+    """Renders a frame every 1/fps simulated seconds (the latest tick's state) into an MP4.
 
-    def __init__(self, sc, world, fleet, colors, path: Path):
+    With ``background`` (the default: :attr:`BACKGROUND`) the frames are drawn and encoded by
+    a worker process (:mod:`bullet_swarm.render.worker`), so that drawing overlaps the
+    simulation on a second core; the video is the same. If the worker cannot start, they are
+    drawn here, as with ``background=False`` (one line on stderr says why). ``renderer`` and
+    ``writer`` are the in-process FrameRenderer and VideoWriter, None with a worker.
+    """
+
+    BACKGROUND = True
+
+    def __init__(self, sc, world, fleet, colors, path: Path, *, background: bool | None = None):
+        import sys
+
         from .render import FrameRenderer, VideoWriter
 
         v = sc.video
         self.period_s = 1.0 / v.fps
         self.next_t = 0.0
-        self.renderer = FrameRenderer(
-            world.client, fleet.body_ids, colors, sample_curve(sc.make_curve(), 0.0),
-            size=tuple(v.size), renderer=v.renderer,
-            camera_target_m=v.camera_target_m or None,
-            camera_distance_m=v.camera_distance_m or None, camera_yaw_deg=v.camera_yaw_deg,
-            camera_pitch_deg=v.camera_pitch_deg,
-            footprint_sum_m=2 * sc.agents.footprint_radius_m)
-        self.writer = VideoWriter(path, fps=v.fps)
         self.frames = 0
+        curve = sample_curve(sc.make_curve(), 0.0)
+        kwargs = dict(size=tuple(v.size), renderer=v.renderer,
+                      camera_target_m=v.camera_target_m or None,
+                      camera_distance_m=v.camera_distance_m or None,
+                      camera_yaw_deg=v.camera_yaw_deg, camera_pitch_deg=v.camera_pitch_deg,
+                      footprint_sum_m=2 * sc.agents.footprint_radius_m)
+        self.renderer = self.writer = self.background = None
+        if self.BACKGROUND if background is None else background:
+            from .render.worker import BackgroundVideo, VideoWorkerError
+            try:
+                self.background = BackgroundVideo(world.client, fleet.body_ids, colors, curve,
+                                                  path, v.fps, renderer_kwargs=kwargs)
+            except VideoWorkerError as err:
+                print(f"bullet_swarm: {err}; drawing the video in this process",
+                      file=sys.stderr)
+        if self.background is None:
+            self.renderer = FrameRenderer(world.client, fleet.body_ids, colors, curve, **kwargs)
+            self.writer = VideoWriter(path, fps=v.fps)
 
     def __call__(self, info: TickInfo) -> None:
         while self.next_t <= info.t_s + 1e-9:
-            self.writer.write(self.renderer.render(info.t_s, info.positions_m,
-                                                   info.min_horizontal_distance_m,
-                                                   info.particles_m))
+            if self.background is not None:
+                self.background.write(info.t_s, info.positions_m,
+                                      info.min_horizontal_distance_m, info.particles_m)
+            else:
+                self.writer.write(self.renderer.render(info.t_s, info.positions_m,
+                                                       info.min_horizontal_distance_m,
+                                                       info.particles_m))
             self.frames += 1
             self.next_t += self.period_s
 
     def close(self) -> None:
+        if self.background is not None:
+            self.background.close()
+            return
         self.writer.close()
         self.renderer.close()
 

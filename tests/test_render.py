@@ -6,6 +6,7 @@ import signal
 import subprocess
 import sys
 import textwrap
+import time
 from pathlib import Path
 
 import imageio.v2 as iio
@@ -428,3 +429,110 @@ def test_plot_run_writes_non_empty_pngs(tmp_path):
         assert path.exists() and path.stat().st_size > 5_000
         img = np.asarray(Image.open(path).convert("RGB"))
         assert img.std() > 5                                      # something is drawn
+
+
+# --- video drawn in a worker process ------------------------------------------------------
+
+RUN_SCENARIO = {
+    "name": "bg_video", "duration_s": 1.2, "seed": 0,
+    "agents": {"count": 3, "s0": [0.3, 2.2, 4.4]},
+    "video": {"enabled": True, "fps": 30, "size": [320, 200], "renderer": "tiny"},
+}
+
+
+def _run_video(tmp_path, name, background, renderer="tiny"):
+    from bullet_swarm import scenario as scenario_mod
+    from bullet_swarm.outputs import VIDEO_FILE, VideoRecorder, run_and_save
+
+    table = {**RUN_SCENARIO, "video": {**RUN_SCENARIO["video"], "renderer": renderer}}
+    sc = scenario_mod.from_dict(table)
+    out = tmp_path / name
+    out.mkdir()
+    old = VideoRecorder.BACKGROUND
+    VideoRecorder.BACKGROUND = background
+    try:
+        result = run_and_save(sc, out, progress=False, plots=False)
+    finally:
+        VideoRecorder.BACKGROUND = old
+    reader = iio.get_reader(out / VIDEO_FILE, "ffmpeg")
+    frames = np.stack([f for f in reader])
+    reader.close()
+    return result.summary, frames
+
+
+def test_video_drawn_in_a_worker_is_the_in_process_video(tmp_path, renderer):
+    """Same frames whether a worker process draws them (from snapshots of the world) or the
+    simulation's process does: 30 fps over 20 Hz ticks, so repeated states are in it too."""
+    summary_here, here = _run_video(tmp_path, "here", False, renderer)
+    summary_bg, bg = _run_video(tmp_path, "bg", True, renderer)
+    assert summary_here["video_frames"] == summary_bg["video_frames"] == len(here) == 37
+    assert np.array_equal(here, bg)
+    assert here.std() > 5 and np.abs(here[-1].astype(int) - here[0]).mean() > 0.1
+
+
+def test_a_worker_that_cannot_start_is_reported(tmp_path, world):
+    from bullet_swarm.render.worker import BackgroundVideo, VideoWorkerError
+
+    ids = world.add_marker_bodies(np.array([[0.0, 0.0, 1.5]]), 0.1, agent_colors(1))
+    with pytest.raises(VideoWorkerError, match="renderer must be one of"):
+        BackgroundVideo(world.client, ids, agent_colors(1), circle_curve(),
+                        tmp_path / "x.mp4", 30, renderer_kwargs={"renderer": "bogus"})
+    assert not (tmp_path / "x.mp4").exists()
+
+
+def test_recorder_draws_in_process_when_the_worker_cannot_start(tmp_path, monkeypatch,
+                                                                capsys):
+    import bullet_swarm.render.worker as worker_mod
+
+    def no_worker(*args, **kwargs):
+        raise worker_mod.VideoWorkerError("the video worker did not start: test")
+
+    monkeypatch.setattr(worker_mod, "BackgroundVideo", no_worker)
+    summary, frames = _run_video(tmp_path, "fallback", True)
+    assert len(frames) == summary["video_frames"] == 37 and frames.std() > 5
+    err = capsys.readouterr().err
+    assert "did not start: test; drawing the video in this process" in err
+
+
+def test_worker_finishes_the_video_when_its_parent_dies(tmp_path):
+    """The simulation's process is killed without closing anything: the worker reads the end
+    of its pipe, writes the frames it has and finishes the file, then exits."""
+    path = tmp_path / "orphan.mp4"
+    script = textwrap.dedent(f"""
+        import os, sys, numpy as np
+        from bullet_swarm.render.worker import BackgroundVideo
+        from bullet_swarm.world import World, agent_colors
+        world = World()
+        start = np.array([[1.0, 0.0, 1.5], [-0.5, 0.8, 1.5]])
+        ids = world.add_marker_bodies(start, 0.1, agent_colors(2))
+        s = np.linspace(0, 2 * np.pi, 60)
+        curve = np.column_stack([np.cos(s), np.sin(s), np.full(60, 1.5)])
+        video = BackgroundVideo(world.client, ids, agent_colors(2), curve, {str(path)!r}, 30,
+                                renderer_kwargs={{"size": (320, 200), "renderer": "tiny"}})
+        print(video._proc.pid, flush=True)
+        for k in range(12):
+            pos = start + [0.02 * k, 0.0, 0.0]
+            world.set_positions(ids, pos)
+            video.write(k / 30, pos, 1.0)
+        os._exit(0)
+    """)
+    run = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                         cwd=REPO, timeout=120)
+    assert run.returncode == 0, run.stderr
+    pid = int(run.stdout.split()[0])
+    deadline = time.time() + 60
+    while time.time() < deadline and Path(f"/proc/{pid}").exists():
+        time.sleep(0.1)
+    assert not Path(f"/proc/{pid}").exists(), "the worker outlived its parent"
+    deadline = time.time() + 30                 # ffmpeg finishes the file after the worker
+    while True:
+        try:
+            reader = iio.get_reader(path, "ffmpeg")
+            n = reader.count_frames()
+            reader.close()
+            break
+        except Exception:
+            if time.time() > deadline:
+                raise
+            time.sleep(0.2)
+    assert 1 <= n <= 12

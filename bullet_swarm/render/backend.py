@@ -258,6 +258,95 @@ def _bounding_radius(geom: int, dims) -> float:
     return float("inf")
 
 
+class ClientScene:
+    """The bodies of a PyBullet client, as :meth:`RenderClient.sync` reads them."""
+
+    def __init__(self, client: int) -> None:
+        self.client = client
+
+    def body_ids(self) -> set[int]:
+        return {p.getBodyUniqueId(i, physicsClientId=self.client)
+                for i in range(p.getNumBodies(physicsClientId=self.client))}
+
+    def base_z(self, body: int) -> float:
+        return p.getBasePositionAndOrientation(body, physicsClientId=self.client)[0][2]
+
+    def visual_shapes(self, body: int) -> list[tuple]:
+        """``getVisualShapeData`` rows, fields 1–7: link, geometry, dimensions, mesh file,
+        local position and orientation, colour."""
+        return [tuple(row[1:8]) for row in
+                p.getVisualShapeData(body, physicsClientId=self.client)]
+
+    def pose(self, body: int, link: int):
+        """Position and orientation (x y z w) of a link's centre-of-mass frame (-1: base)."""
+        if link < 0:
+            return p.getBasePositionAndOrientation(body, physicsClientId=self.client)
+        return p.getLinkState(body, link, physicsClientId=self.client)[:2]
+
+    def aabb(self, body: int):
+        return p.getAABB(body, physicsClientId=self.client)
+
+
+@dataclass
+class SceneSnapshot:
+    """A copy of what :class:`ClientScene` reads, that can be pickled and sent to another
+    process: each body's visual shapes, base height and AABB (sent once), and the current
+    poses of the links that have visual shapes. :class:`SceneRecorder` makes the updates."""
+
+    bodies: dict[int, tuple] = field(default_factory=dict)
+    """body → (base z at first sight, visual shape rows, AABB)."""
+    poses: dict[tuple[int, int], tuple] = field(default_factory=dict)
+
+    def update(self, new_bodies: dict, ids, poses: dict) -> None:
+        for body in set(self.bodies) - set(ids):
+            del self.bodies[body]
+        self.bodies.update(new_bodies)
+        self.poses = poses
+
+    def body_ids(self) -> set[int]:
+        return set(self.bodies)
+
+    def base_z(self, body: int) -> float:
+        return self.bodies[body][0]
+
+    def visual_shapes(self, body: int) -> list[tuple]:
+        return self.bodies[body][1]
+
+    def pose(self, body: int, link: int):
+        return self.poses[(body, link)]
+
+    def aabb(self, body: int):
+        return self.bodies[body][2]
+
+
+class SceneRecorder:
+    """Reads a PyBullet client into :meth:`SceneSnapshot.update`'s arguments: bodies not sent
+    before, the bodies there are, and the poses of their visual links."""
+
+    def __init__(self, client: int) -> None:
+        self.scene = ClientScene(client)
+        self._links: dict[int, list[int]] = {}
+
+    def delta(self) -> tuple[dict, list[int], dict]:
+        ids = sorted(self.scene.body_ids())
+        new = {}
+        for body in ids:
+            if body not in self._links:
+                shapes = self.scene.visual_shapes(body)
+                new[body] = (self.scene.base_z(body), shapes, self.scene.aabb(body))
+                self._links[body] = sorted({row[0] for row in shapes})
+        for body in set(self._links) - set(ids):
+            del self._links[body]
+        poses = {(body, link): self.scene.pose(body, link)
+                 for body in ids for link in self._links[body]}
+        return new, ids, poses
+
+
+def scene_source(source):
+    """A PyBullet client id as a :class:`ClientScene`; a scene object as it is."""
+    return ClientScene(source) if isinstance(source, (int, np.integer)) else source
+
+
 @dataclass
 class _LinkCopy:
     """The copies of one link's visual shapes: bodies in the render client, and where each
@@ -326,16 +415,17 @@ class RenderClient:
         """Changes whenever :meth:`sync` finds a body added, removed or moved."""
         return self._scene_version
 
-    def sync(self, source_client: int, ground_z_m: float | None = None) -> None:
-        """Bring the copies up to date with ``source_client``: new bodies are copied, removed
-        ones dropped, and every copy moved to its link's current pose.
+    def sync(self, source_client, ground_z_m: float | None = None) -> None:
+        """Bring the copies up to date with ``source_client`` (a PyBullet client id, or a
+        :class:`SceneSnapshot`): new bodies are copied, removed ones dropped, and every copy
+        moved to its link's current pose.
 
         With ``ground_z_m``, flat boxes (at most 2 cm thick) lying at that height are not
         copied: the caller draws the ground itself. (Both back-ends would shade the world's
         40 m ground box their own way, and TinyRenderer pays for every pixel it covers.)
         """
-        ids = {p.getBodyUniqueId(i, physicsClientId=source_client)
-               for i in range(p.getNumBodies(physicsClientId=source_client))}
+        scene = scene_source(source_client)
+        ids = scene.body_ids()
         changed = False
         for gone in set(self._copies) - ids:
             changed = True
@@ -344,16 +434,9 @@ class RenderClient:
                     p.removeBody(cid, physicsClientId=self.client)
         for new in sorted(ids - set(self._copies)):
             changed = True
-            self._copies[new] = self._copy_body(source_client, new, ground_z_m)
-        poses = []
-        for body, links in self._copies.items():
-            for link in links:
-                if link.link < 0:
-                    poses.append(p.getBasePositionAndOrientation(body,
-                                                                 physicsClientId=source_client))
-                else:
-                    poses.append(p.getLinkState(body, link.link,
-                                                physicsClientId=source_client)[:2])
+            self._copies[new] = self._copy_body(scene, new, ground_z_m)
+        poses = [tuple(scene.pose(body, link.link))
+                 for body, links in self._copies.items() for link in links]
         if changed or poses != self._poses:
             self._scene_version += 1
             self._images.clear()
@@ -366,14 +449,13 @@ class RenderClient:
                         p.resetBasePositionAndOrientation(cid, pos, orn,
                                                           physicsClientId=self.client)
 
-    def _copy_body(self, source_client: int, body: int,
-                   ground_z_m: float | None) -> list[_LinkCopy]:
+    def _copy_body(self, scene, body: int, ground_z_m: float | None) -> list[_LinkCopy]:
         # The visual frame is given relative to the link's centre-of-mass frame, which is what
         # getBasePositionAndOrientation and getLinkState()[:2] return.
         by_link: dict[int, _LinkCopy] = {}
-        base_z = p.getBasePositionAndOrientation(body, physicsClientId=source_client)[0][2]
-        for shape in p.getVisualShapeData(body, physicsClientId=source_client):
-            link, geom, dims, mesh_file, local_pos, local_orn, rgba = shape[1:8]
+        base_z = scene.base_z(body)
+        for shape in scene.visual_shapes(body):
+            link, geom, dims, mesh_file, local_pos, local_orn, rgba = shape
             if (ground_z_m is not None and link < 0 and geom == p.GEOM_BOX and dims[2] <= 0.02
                     and abs(base_z + local_pos[2] - ground_z_m) <= 0.01):
                 self.ground_shapes += 1

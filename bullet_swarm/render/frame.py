@@ -8,9 +8,10 @@ matrices (:mod:`.camera`), hidden where the depth buffer says something is in fr
 
 - the ground plane z = ``ground_z_m``, wherever nothing nearer hides it, flat with a metric
   grid and, in the perspective view, a drop shadow under each agent. The world's ground box is
-  not drawn by the back-end (the EGL renderer shades it with shadow-map artefacts, and pays
-  some 25 ms an image for it); the plane also occludes the overlays below it. Both back-ends
-  then look alike;
+  not drawn by the back-end (each back-end would shade it its own way, and it would fill the
+  views: with only the bodies to draw, the back-end draws only rectangles round them, see
+  :meth:`FrameRenderer._capture`); the plane also occludes the overlays below it. Both
+  back-ends then look alike;
 - the reference curve (dark grey polyline);
 - each agent's trail (its last ``trail_length`` positions, fading with age) and a horizontal
   ring around it (radius ``footprint_sum_m / 2`` when given: two rings touch exactly when the
@@ -18,6 +19,12 @@ matrices (:mod:`.camera`), hidden where the depth buffer says something is in fr
 - air particles, as small dots.
 
 Text is drawn with PIL (``ImageDraw``), which matplotlib already depends on.
+
+Speed (a frame costs tens of milliseconds on two cores, see ``bench/render_speed.py``): what
+does not move is computed once per camera (the ground, the curve's pixels, the caption's
+words); what moves is drawn through flat pixel indices a colour channel at a time (numpy's
+fast kind of fancy indexing); a frame that repeats the scene of the one before (video frame
+rate above the control rate) reuses the back-end's images.
 """
 
 from __future__ import annotations
@@ -26,10 +33,9 @@ import re
 from dataclasses import dataclass
 
 import numpy as np
-import pybullet as p
 from PIL import Image, ImageDraw, ImageFont
 
-from bullet_swarm.render.backend import RenderClient, open_render_client
+from bullet_swarm.render.backend import RenderClient, open_render_client, scene_source
 from bullet_swarm.render.camera import Camera, perspective_camera, top_camera
 
 GROUND_RGB = np.array([222, 221, 214], dtype=np.float32)
@@ -282,8 +288,9 @@ class FrameRenderer:
 
     Parameters
     ----------
-    client : int
-        The world's physics client; only read (see :mod:`.backend`).
+    client : int or SceneSnapshot
+        The world's physics client, only read (see :mod:`.backend`); or a snapshot of it kept
+        up to date by the caller (a renderer in another process).
     body_ids : list[int]
         The agents' bodies, in the order of ``positions_m`` passed to :meth:`render`.
     colors : (n, 4) array
@@ -338,8 +345,8 @@ class FrameRenderer:
         self.footprint_sum_m = footprint_sum_m
         self.ground_z_m = ground_z_m
 
-        aabbs = np.array([p.getAABB(b, physicsClientId=client) for b in self.body_ids],
-                         dtype=float).reshape(n, 2, 3)
+        scene = scene_source(client)
+        aabbs = np.array([scene.aabb(b) for b in self.body_ids], dtype=float).reshape(n, 2, 3)
         corners = aabbs.reshape(-1, 3)
         if footprint_sum_m is not None:
             self.ring_radius_m = np.full(n, footprint_sum_m / 2.0)
