@@ -1,14 +1,11 @@
-"""The trajectory log of a run: one row per control tick, saved as ``trajectory.npz``.
+"""The trajectory log of a run: one row per control tick (outputs.py saves it as
+``trajectory.npz``).
 
 Owns the arrays and their names (SI units in the names). Rows are preallocated for the planned
-number of ticks; an interrupted run saves the rows it filled. Saving goes through a temporary
-file and a rename, so a crash while writing never leaves a half-written log.
+number of ticks; an interrupted run keeps the rows it filled.
 """
 
 from __future__ import annotations
-
-import os
-from pathlib import Path
 
 import numpy as np
 
@@ -52,19 +49,3 @@ class TrajectoryLog:
     def arrays(self) -> dict:
         """The filled rows of every array (views)."""
         return {k: v[:self.n_rows] for k, v in self.arrays_.items()}
-
-    def save(self, path: Path, meta: dict | None = None) -> Path:
-        path = Path(path)
-        tmp = path.with_name(path.name + ".tmp.npz")
-        data = self.arrays()
-        for k, v in (meta or {}).items():
-            data["meta_" + k] = np.asarray(v)
-        np.savez_compressed(tmp, **data)
-        os.replace(tmp, path)
-        return path
-
-
-def load(path: Path) -> dict:
-    """A saved log as a dict of arrays."""
-    with np.load(path, allow_pickle=False) as f:
-        return {k: f[k] for k in f.files}

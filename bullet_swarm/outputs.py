@@ -30,6 +30,7 @@ def write_json(path: Path, data) -> None:
 
 
 def save_log(path: Path, log: dict) -> None:
+    """Save the log's arrays as a compressed npz, through a temporary file and a rename."""
     tmp = path.with_name(path.name + ".tmp.npz")
     np.savez_compressed(tmp, **log)
     tmp.replace(path)
