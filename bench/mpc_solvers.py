@@ -66,7 +66,7 @@ def main() -> None:
     print(f"# {len(probs)} agent steps from paper_motion_8 (N = {sc.mpc.N}, "
           f"{sc.avoidance.max_neighbours} neighbour slots), {platform.processor() or platform.machine()}, "
           f"{time.strftime('%Y-%m-%d')}")
-    print(f"| solver | median ms | p99 ms | speed-up vs ipopt | failures | slack steps | max |u - u_ipopt| m/s² |")
+    print("| solver | median ms | p99 ms | speed-up vs ipopt | failures | slack steps | max |u - u_ipopt| m/s² |")
     print("|---|---:|---:|---:|---:|---:|---:|")
     base = rows[0][1]
     for name, med, p99, fails, slack in rows:

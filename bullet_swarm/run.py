@@ -10,7 +10,6 @@ the ticks done are still written).
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 from pathlib import Path

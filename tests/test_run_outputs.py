@@ -9,7 +9,6 @@ from pathlib import Path
 
 import imageio.v3 as iio
 import numpy as np
-import pytest
 
 REPO = Path(__file__).resolve().parent.parent
 
