@@ -143,8 +143,12 @@ def simulate(sc: Scenario, *, progress: bool = True,
     interrupted = False
     bar = None
     if progress:
+        import sys
+
         from tqdm import tqdm
-        bar = tqdm(total=n_ticks, unit="tick", desc=sc.name, dynamic_ncols=True, leave=True)
+        # In a log file (not a terminal) redraw every 5 s rather than 10 times a second.
+        bar = tqdm(total=n_ticks, unit="tick", desc=sc.name, dynamic_ncols=True, leave=True,
+                   mininterval=0.1 if sys.stderr.isatty() else 5.0)
     wall0 = time.perf_counter()
     watchers: list[Observer] = []
     with World(physics_hz=sc.physics_hz) as world:

@@ -283,6 +283,9 @@ def _nice_length_m(max_m: float) -> float:
     return 0.01
 
 
+FRAME_MARGIN = 0.15  # margin around the curve in the top view, as a fraction of its extent
+
+
 class FrameRenderer:
     """Renders frames of a run from the world's PyBullet client.
 
@@ -352,6 +355,12 @@ class FrameRenderer:
             self.ring_radius_m = np.full(n, footprint_sum_m / 2.0)
         else:
             self.ring_radius_m = 0.65 * np.max(aabbs[:, 1, :2] - aabbs[:, 0, :2], axis=1)
+        # The top view frames the curve with a margin: agents pushed off it sideways in jams
+        # (by the ORCA cylinders, typically 0.2-0.4 m on the paper's 2 m loop) stay in view.
+        margin = FRAME_MARGIN * float(np.max(np.ptp(curve[:, :2], axis=0)))
+        lo, hi = curve.min(axis=0) - margin, curve.max(axis=0) + margin
+        box = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1])
+                        for z in (curve[:, 2].min(), curve[:, 2].max())])
         framed = np.vstack([curve, corners])
 
         self.caption_h_px = max(20, round(0.055 * height))
@@ -361,7 +370,8 @@ class FrameRenderer:
             "perspective": View("perspective", perspective_camera(
                 framed, left_w, view_h, yaw_deg=camera_yaw_deg, pitch_deg=camera_pitch_deg,
                 target_m=camera_target_m, distance_m=camera_distance_m), 0, 0),
-            "top": View("top", top_camera(framed, width - left_w, view_h), left_w, 0),
+            "top": View("top", top_camera(np.vstack([framed, box]), width - left_w, view_h),
+                        left_w, 0),
         }
         self._brush_px = 1 if width <= 900 else 2
         extent = float(np.max(np.ptp(framed[:, :2], axis=0)))
