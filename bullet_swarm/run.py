@@ -93,6 +93,13 @@ def summary_table(summary: dict) -> str:
         ("solver failures", _fmt(summary.get("solver_failures"))),
         ("contacts", _fmt(summary.get("contacts"))),
     ]
+    if summary.get("downwash_impulse_total_Ns") is not None:
+        rows += [
+            ("downwash impulse received", _fmt(summary["downwash_impulse_total_Ns"], " N s")),
+            ("longest time under downwash", _fmt(summary["downwash_hit_time_s"], " s")),
+            ("worst sinking under downwash", _fmt(summary["downwash_altitude_loss_max_m"],
+                                                  " m")),
+        ]
     w = max(len(r[0]) for r in rows)
     return "\n".join(f"  {k:<{w}}  {v}" for k, v in rows)
 
