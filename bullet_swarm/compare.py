@@ -73,26 +73,23 @@ def plot_comparison(logs: dict[str, dict], threshold_m: float, out_dir: Path) ->
 
     from .metrics import min_horizontal_distance_series
 
+    series = [("compare_min_horizontal_distance.png", "min horizontal distance (m)",
+               lambda log: min_horizontal_distance_series(log["positions_m"]), threshold_m),
+              ("compare_curve_distance.png", "mean distance to the curve (m)",
+               lambda log: log["curve_distance_m"].mean(axis=1), None)]
     paths = []
-    fig, ax = plt.subplots(figsize=(8, 3.5))
-    for method, log in logs.items():
-        ax.plot(log["t_s"], min_horizontal_distance_series(log["positions_m"]), label=method)
-    ax.axhline(threshold_m, color="k", ls="--", lw=1, label="overlap threshold")
-    ax.set(xlabel="time (s)", ylabel="min horizontal distance (m)", ylim=(0, None))
-    ax.legend()
-    fig.tight_layout()
-    paths.append(out_dir / "compare_min_horizontal_distance.png")
-    fig.savefig(paths[-1], dpi=120)
-    plt.close(fig)
-    fig, ax = plt.subplots(figsize=(8, 3.5))
-    for method, log in logs.items():
-        ax.plot(log["t_s"], log["curve_distance_m"].mean(axis=1), label=method)
-    ax.set(xlabel="time (s)", ylabel="mean distance to the curve (m)", ylim=(0, None))
-    ax.legend()
-    fig.tight_layout()
-    paths.append(out_dir / "compare_curve_distance.png")
-    fig.savefig(paths[-1], dpi=120)
-    plt.close(fig)
+    for name, ylabel, values, line_m in series:
+        fig, ax = plt.subplots(figsize=(8, 3.5))
+        for method, log in logs.items():
+            ax.plot(log["t_s"], values(log), label=method)
+        if line_m is not None:
+            ax.axhline(line_m, color="k", ls="--", lw=1, label="overlap threshold")
+        ax.set(xlabel="time (s)", ylabel=ylabel, ylim=(0, None))
+        ax.legend()
+        fig.tight_layout()
+        paths.append(out_dir / name)
+        fig.savefig(paths[-1], dpi=120)
+        plt.close(fig)
     return paths
 
 

@@ -106,12 +106,16 @@ JAM_RANGE_M = 0.4
 JAM_RECOVERY_S = 5.0
 
 
-def free_mask(t_s: np.ndarray, positions_m: np.ndarray, dt_s: float) -> np.ndarray:
-    """(T, n) True where an agent is outside any jam (see JAM_RANGE_M, JAM_RECOVERY_S)."""
-    n = positions_m.shape[1]
-    h = np.linalg.norm(positions_m[:, :, None, :2] - positions_m[:, None, :, :2], axis=-1)
-    h[:, np.arange(n), np.arange(n)] = np.inf
-    jam = (h.min(axis=2) < JAM_RANGE_M).astype(int)
+def free_mask(t_s: np.ndarray, horizontal_m: np.ndarray, pairs: np.ndarray, n: int,
+              dt_s: float) -> np.ndarray:
+    """(T, n) True where an agent is outside any jam (see JAM_RANGE_M, JAM_RECOVERY_S).
+
+    ``horizontal_m`` (T, P) and ``pairs`` (P, 2) are :func:`pair_distances`' output.
+    """
+    jam = np.zeros((len(t_s), n), dtype=int)
+    close = horizontal_m < JAM_RANGE_M
+    for a in range(n):
+        jam[:, a] = close[:, (pairs == a).any(axis=1)].any(axis=1)
     k = max(1, int(round(JAM_RECOVERY_S / dt_s)))
     c = np.vstack([np.zeros((1, n), int), np.cumsum(jam, axis=0)])
     recent = c[1:] - c[np.maximum(np.arange(1, len(t_s) + 1) - k, 0)]
@@ -142,7 +146,7 @@ def summarise(log: dict, footprint_radius_m: float, dt_s: float) -> dict:
         })
     out.update(path_following(t, log["curve_distance_m"]))
     if pos.shape[1] > 1 and len(t):
-        free = free_mask(t, pos, dt_s)
+        free = free_mask(t, h, pairs, pos.shape[1], dt_s)
         d = log["curve_distance_m"][free]
         out["free_fraction"] = float(free.mean())
         out["path_error_free_p95_m"] = float(np.percentile(d, 95)) if d.size else None

@@ -252,12 +252,6 @@ class AgentMPC:
             lba[:, 3 * n:] = low.reshape(b, -1)
         return g, a_nz, lba, uba
 
-    def dense_constraints(self, a_nz) -> np.ndarray:
-        """The constraint matrix as a dense array (for tests and cross-checks)."""
-        a = np.zeros(self._a_shape)
-        a[self._a_rows, self._a_cols] = a_nz
-        return a
-
     def _brake(self, v0):
         return np.clip(-np.asarray(v0, float) / self.p.dt_s, -self.p.u_max_mps2,
                        self.p.u_max_mps2)

@@ -158,9 +158,9 @@ def simulate(sc: Scenario, *, progress: bool = True,
         try:
             if observers is not None:
                 watchers = observers(world, fleet, colors)
+            p, v = fleet.state()
             for tick in range(n_ticks):
                 t = tick * dt
-                p, v = fleet.state()
                 model_row = _model_row(fleet)
                 ref = horizon_reference(curve, p, t, sc.mpc.N, dt, sc.field.v_r_mps,
                                         sc.field.k_f_per_m, direction)
@@ -191,13 +191,14 @@ def simulate(sc: Scenario, *, progress: bool = True,
                            neighbours=[len(x) for x in nbrs], **model_row)
                 for pair in fleet.contacts():
                     contacts.append((t + dt, *pair))
+                p_next, v_next = fleet.state()
                 if watchers:
-                    p_next, v_next = fleet.state()
                     info = TickInfo(t + dt, p_next, v_next, float(
                         metrics.min_horizontal_distance_series(p_next[None])[0]),
                         particles.positions_m() if particles is not None else None)
                     for obs in watchers:
                         obs(info)
+                p, v = p_next, v_next
                 if bar is not None:
                     bar.update(1)
         except KeyboardInterrupt:

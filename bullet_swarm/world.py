@@ -66,11 +66,6 @@ class World:
             p.resetBasePositionAndOrientation(bid, list(pos), [0, 0, 0, 1],
                                               physicsClientId=self.client)
 
-    def positions(self, body_ids: list[int]) -> np.ndarray:
-        """Base positions of the given bodies, shape (n, 3), metres."""
-        return np.array([p.getBasePositionAndOrientation(b, physicsClientId=self.client)[0]
-                         for b in body_ids], dtype=float).reshape(len(body_ids), 3)
-
     def close(self) -> None:
         if p.isConnected(self.client):
             p.disconnect(self.client)
