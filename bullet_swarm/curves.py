@@ -1,15 +1,19 @@
 """Closed, slowly time-varying reference curves C(s, t), s in [0, 2π).
 
-This module owns the one definition of every curve the agents follow. Each curve gives its
-position and its analytic derivatives ∂C/∂s, ∂²C/∂s² and ∂C/∂t, all vectorised: ``s`` and ``t``
-broadcast against each other and the result has a trailing axis of length 3 (metres, metres per
-radian, metres per second). ``max_time_speed_mps`` is an analytic bound on |∂C/∂t| over all
-s and t, used to reject scenarios whose curve moves faster than the agents (ALGORITHM.md §1).
+This module owns the one definition of every curve the agents follow: each curve writes its
+position once, as three components built from ``sin``/``cos`` of a math module ``m``, so the
+same formula runs on numpy arrays (``position``: vectorised, ``s`` and ``t`` broadcast, trailing
+axis of 3, metres) and on CasADi symbols (``symbolic``). The derivatives ∂C/∂s (m/rad),
+∂²C/∂s² (m/rad²) and ∂C/∂t (m/s) are obtained from the symbolic form by CasADi's automatic
+differentiation, so there is no hand-written derivative to get wrong. ``max_time_speed_mps``
+is an analytic bound on |∂C/∂t| over all s and t, used to reject scenarios whose curve moves
+faster than the agents (ALGORITHM.md §1).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
@@ -18,14 +22,69 @@ TWO_PI = 2.0 * np.pi
 
 def _stack(x, y, z) -> np.ndarray:
     """Components (broadcast together) -> array with a trailing axis of 3."""
-    # np.broadcast is C-level; np.broadcast_shapes costs ~6 µs a call (this is a hot path).
     out = np.empty(np.broadcast(x, y, z).shape + (3,))
     out[..., 0], out[..., 1], out[..., 2] = x, y, z
     return out
 
 
+class Curve:
+    """What every curve shares: numpy and symbolic evaluation of its one position formula.
+
+    Subclasses are frozen dataclasses (hashable: the compiled derivatives are cached per curve)
+    that define ``components(s, t, m)`` and ``max_time_speed_mps()``.
+    """
+
+    def components(self, s, t, m):
+        """(x, y, z) of C(s, t) in metres, using ``m.sin``/``m.cos`` (m = numpy or casadi)."""
+        raise NotImplementedError
+
+    def max_time_speed_mps(self) -> float:
+        raise NotImplementedError
+
+    def position(self, s, t) -> np.ndarray:
+        """C(s, t), metres: ``s`` (rad) and ``t`` (s) broadcast; trailing axis of 3."""
+        s, t = np.asarray(s, float), np.asarray(t, float)
+        return _stack(*self.components(s, t, np))
+
+    def symbolic(self, s, t):
+        """C(s, t) as a CasADi 3×1 expression of the scalar expressions ``s`` and ``t``."""
+        import casadi as ca
+        return ca.vertcat(*self.components(s, t, ca))
+
+    def jet_function(self):
+        """CasADi Function (s, t) -> (C, ∂C/∂s, ∂²C/∂s², ∂C/∂t), each 3×1 (compiled once)."""
+        return _jet_function(self)
+
+    def _derivative(self, index: int, s, t) -> np.ndarray:
+        s, t = np.broadcast_arrays(np.asarray(s, float), np.asarray(t, float))
+        out = self.jet_function()(s.reshape(1, -1), t.reshape(1, -1))[index]
+        return np.asarray(out).T.reshape(s.shape + (3,))
+
+    def d_ds(self, s, t) -> np.ndarray:
+        """∂C/∂s, m/rad, shaped like :meth:`position`."""
+        return self._derivative(1, s, t)
+
+    def d_ds2(self, s, t) -> np.ndarray:
+        """∂²C/∂s², m/rad², shaped like :meth:`position`."""
+        return self._derivative(2, s, t)
+
+    def d_dt(self, s, t) -> np.ndarray:
+        """∂C/∂t, m/s, shaped like :meth:`position`."""
+        return self._derivative(3, s, t)
+
+
+@lru_cache(maxsize=64)
+def _jet_function(curve: Curve):
+    import casadi as ca
+    s, t = ca.SX.sym("s"), ca.SX.sym("t")
+    c = curve.symbolic(s, t)
+    c_s = ca.jacobian(c, s)
+    return ca.Function("curve_jet", [s, t], [c, c_s, ca.jacobian(c_s, s), ca.jacobian(c, t)],
+                       ["s", "t"], ["c", "c_s", "c_ss", "c_t"])
+
+
 @dataclass(frozen=True)
-class PaperCurve:
+class PaperCurve(Curve):
     """The paper's curve (eq. 12), reconstructed: its OCR copy lost the formula.
 
     ``C(s, t) = [R cos s, A sin(2s) sin(ω t), z0 − R sin s]`` with R = 1 m, A = 0.2 m,
@@ -39,47 +98,17 @@ class PaperCurve:
     omega_radps: float = 0.002 * np.pi
     z0_m: float = 1.5
 
-    def position(self, s, t):
-        s, t = np.asarray(s, float), np.asarray(t, float)
-        return _stack(self.radius_m * np.cos(s),
-                      self.wobble_m * np.sin(2 * s) * np.sin(self.omega_radps * t),
-                      self.z0_m - self.radius_m * np.sin(s))
-
-    def d_ds(self, s, t):
-        s, t = np.asarray(s, float), np.asarray(t, float)
-        return _stack(-self.radius_m * np.sin(s),
-                      2 * self.wobble_m * np.cos(2 * s) * np.sin(self.omega_radps * t),
-                      -self.radius_m * np.cos(s))
-
-    def d_ds2(self, s, t):
-        s, t = np.asarray(s, float), np.asarray(t, float)
-        return _stack(-self.radius_m * np.cos(s),
-                      -4 * self.wobble_m * np.sin(2 * s) * np.sin(self.omega_radps * t),
-                      self.radius_m * np.sin(s))
-
-    def d_dt(self, s, t):
-        s, t = np.asarray(s, float), np.asarray(t, float)
-        zero = 0.0
-        return _stack(zero,
-                      self.wobble_m * np.sin(2 * s) * self.omega_radps * np.cos(self.omega_radps * t),
-                      zero)
-
-    def jet(self, s, t):
-        """(C, ∂C/∂s, ∂²C/∂s²) in one pass, sharing the trigonometry (the closest-point hot path)."""
-        s, t = np.asarray(s, float), np.asarray(t, float)
-        cs, ss = np.cos(s), np.sin(s)
-        c2, s2 = np.cos(2 * s), np.sin(2 * s)
-        w = self.wobble_m * np.sin(self.omega_radps * t)
-        r = self.radius_m
-        return (_stack(r * cs, w * s2, self.z0_m - r * ss), _stack(-r * ss, 2 * w * c2, -r * cs),
-                _stack(-r * cs, -4 * w * s2, r * ss))
+    def components(self, s, t, m):
+        return (self.radius_m * m.cos(s),
+                self.wobble_m * m.sin(2 * s) * m.sin(self.omega_radps * t),
+                self.z0_m - self.radius_m * m.sin(s))
 
     def max_time_speed_mps(self) -> float:
         return abs(self.wobble_m * self.omega_radps)
 
 
 @dataclass(frozen=True)
-class CircleCurve:
+class CircleCurve(Curve):
     """A horizontal circle of radius R(t) = R0 + a·sin(ω t) at height z0, centred at (cx, cy).
 
     The breathing amplitude ``a`` makes it time-varying; a = 0 gives a fixed circle.
@@ -92,36 +121,17 @@ class CircleCurve:
     breathing_m: float = 0.0
     omega_radps: float = 0.01
 
-    def _r(self, t):
-        return self.radius_m + self.breathing_m * np.sin(self.omega_radps * t)
-
-    def position(self, s, t):
-        s, t = np.asarray(s, float), np.asarray(t, float)
-        r = self._r(t)
-        return _stack(self.center_x_m + r * np.cos(s), self.center_y_m + r * np.sin(s),
-                      self.height_m + 0 * s + 0 * t)
-
-    def d_ds(self, s, t):
-        s, t = np.asarray(s, float), np.asarray(t, float)
-        r = self._r(t)
-        return _stack(-r * np.sin(s), r * np.cos(s), 0.0)
-
-    def d_ds2(self, s, t):
-        s, t = np.asarray(s, float), np.asarray(t, float)
-        r = self._r(t)
-        return _stack(-r * np.cos(s), -r * np.sin(s), 0.0)
-
-    def d_dt(self, s, t):
-        s, t = np.asarray(s, float), np.asarray(t, float)
-        dr = self.breathing_m * self.omega_radps * np.cos(self.omega_radps * t)
-        return _stack(dr * np.cos(s), dr * np.sin(s), 0.0)
+    def components(self, s, t, m):
+        r = self.radius_m + self.breathing_m * m.sin(self.omega_radps * t)
+        return (self.center_x_m + r * m.cos(s), self.center_y_m + r * m.sin(s),
+                self.height_m + 0 * s + 0 * t)
 
     def max_time_speed_mps(self) -> float:
         return abs(self.breathing_m * self.omega_radps)
 
 
 @dataclass(frozen=True)
-class FigureEightCurve:
+class FigureEightCurve(Curve):
     """A horizontal figure-eight (lemniscate of Gerono) with a gentle height wave.
 
     ``C(s, t) = [a cos s, b sin 2s / 2, z0 + h sin s]``, rotated about z by ω t (a slow spin
@@ -134,49 +144,19 @@ class FigureEightCurve:
     height_wave_m: float = 0.2
     omega_radps: float = 0.0
 
-    def _local(self, s):
-        return (self.half_length_m * np.cos(s), 0.5 * self.half_width_m * np.sin(2 * s),
-                self.height_m + self.height_wave_m * np.sin(s))
-
-    def _local_ds(self, s):
-        return (-self.half_length_m * np.sin(s), self.half_width_m * np.cos(2 * s),
-                self.height_wave_m * np.cos(s))
-
-    def _local_ds2(self, s):
-        return (-self.half_length_m * np.cos(s), -2 * self.half_width_m * np.sin(2 * s),
-                -self.height_wave_m * np.sin(s))
-
-    def _rotate(self, xyz, t):
-        x, y, z = xyz
-        c, s_ = np.cos(self.omega_radps * t), np.sin(self.omega_radps * t)
-        return _stack(c * x - s_ * y, s_ * x + c * y, z + 0 * t)
-
-    def position(self, s, t):
-        s, t = np.asarray(s, float), np.asarray(t, float)
-        return self._rotate(self._local(s), t)
-
-    def d_ds(self, s, t):
-        s, t = np.asarray(s, float), np.asarray(t, float)
-        return self._rotate(self._local_ds(s), t)
-
-    def d_ds2(self, s, t):
-        s, t = np.asarray(s, float), np.asarray(t, float)
-        return self._rotate(self._local_ds2(s), t)
-
-    def d_dt(self, s, t):
-        # d/dt [Rz(ωt)·q(s)] = ω·Rz(ωt + π/2)·q(s) in x and y; the height does not rotate.
-        s, t = np.asarray(s, float), np.asarray(t, float)
-        x, y, _ = self._local(s)
-        c, s_ = np.cos(self.omega_radps * t), np.sin(self.omega_radps * t)
-        w = self.omega_radps
-        return _stack(w * (-s_ * x - c * y), w * (c * x - s_ * y), 0.0)
+    def components(self, s, t, m):
+        x = self.half_length_m * m.cos(s)
+        y = 0.5 * self.half_width_m * m.sin(2 * s)
+        c, s_ = m.cos(self.omega_radps * t), m.sin(self.omega_radps * t)
+        return (c * x - s_ * y, s_ * x + c * y,
+                self.height_m + self.height_wave_m * m.sin(s) + 0 * t)
 
     def max_time_speed_mps(self) -> float:
         return abs(self.omega_radps) * float(np.hypot(self.half_length_m, 0.5 * self.half_width_m))
 
 
 @dataclass(frozen=True)
-class SaddleCurve:
+class SaddleCurve(Curve):
     """A saddle ("Pringles") loop: a circle whose height swings ±h twice a lap.
 
     ``C(s, t) = [R cos s, R sin s, z0 + h sin(2s + ω t)]``: with h comparable to R the curve has
@@ -189,26 +169,9 @@ class SaddleCurve:
     amplitude_m: float = 0.6
     omega_radps: float = 0.0
 
-    def position(self, s, t):
-        s, t = np.asarray(s, float), np.asarray(t, float)
-        return _stack(self.radius_m * np.cos(s) + 0 * t, self.radius_m * np.sin(s) + 0 * t,
-                      self.height_m + self.amplitude_m * np.sin(2 * s + self.omega_radps * t))
-
-    def d_ds(self, s, t):
-        s, t = np.asarray(s, float), np.asarray(t, float)
-        return _stack(-self.radius_m * np.sin(s) + 0 * t, self.radius_m * np.cos(s) + 0 * t,
-                      2 * self.amplitude_m * np.cos(2 * s + self.omega_radps * t))
-
-    def d_ds2(self, s, t):
-        s, t = np.asarray(s, float), np.asarray(t, float)
-        return _stack(-self.radius_m * np.cos(s) + 0 * t, -self.radius_m * np.sin(s) + 0 * t,
-                      -4 * self.amplitude_m * np.sin(2 * s + self.omega_radps * t))
-
-    def d_dt(self, s, t):
-        s, t = np.asarray(s, float), np.asarray(t, float)
-        zero = 0.0
-        return _stack(zero, zero,
-                      self.amplitude_m * self.omega_radps * np.cos(2 * s + self.omega_radps * t))
+    def components(self, s, t, m):
+        return (self.radius_m * m.cos(s) + 0 * t, self.radius_m * m.sin(s) + 0 * t,
+                self.height_m + self.amplitude_m * m.sin(2 * s + self.omega_radps * t))
 
     def max_time_speed_mps(self) -> float:
         return abs(self.amplitude_m * self.omega_radps)

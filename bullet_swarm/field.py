@@ -3,14 +3,23 @@
 This module owns the path-following law: the closest point of a curve to each agent, the unit
 static field Ψ_s that converges to and circulates along the curve, the feed-forward of the
 curve's own motion, and the field Φ with |Φ| = v_r (ALGORITHM.md §1), plus the horizon reference
-obtained by integrating Φ from the agent's position (§2, paper eq. 9). Everything is vectorised
-over agents; nothing here knows of the MPC or of PyBullet.
+obtained by integrating Φ from the agent's position (§2, paper eq. 9). Nothing here knows of the
+MPC or of PyBullet.
+
+The law is written once, on CasADi symbols for one point (``_closest``, ``_field``), and
+compiled into CasADi Functions cached per curve; the public functions evaluate them over arrays
+of points. The horizon reference, evaluated every control tick for every agent (N + 1 field
+evaluations each), runs as one mapped Function through a zero-copy buffer: ~0.2 ms for 8 agents
+and N = 10, where the same law in numpy took ~3 ms (per-call overhead of ~60 small array ops per
+field evaluation).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
+import casadi as ca
 import numpy as np
 
 from .curves import TWO_PI
@@ -24,6 +33,105 @@ NEWTON_ITERATIONS = 5
 # Newton's quadratic convergence reaches ~1e-9 rad in 2 iterations.
 NEWTON_ITERATIONS_WARM = 2
 _EPS_DISTANCE_M = 1e-9
+_SPACING_RAD = TWO_PI / N_COARSE_SAMPLES
+
+
+# ----------------------------------------------------------------- the law, for one point (SX)
+def _closest(jet: ca.Function, p, t, s_guess=None):
+    """s*(p, t) = argmin_s |p − C(s, t)|, symbolic (see :func:`closest_parameter`)."""
+    if s_guess is None:
+        best_s, best_d2 = 0.0, np.inf
+        for s_k in np.linspace(0.0, TWO_PI, N_COARSE_SAMPLES, endpoint=False):
+            d2 = ca.sumsqr(p - jet(s_k, t)[0])
+            better = d2 < best_d2  # strict: the first of equal samples wins, as numpy's argmin
+            best_s = ca.if_else(better, s_k, best_s)
+            best_d2 = ca.if_else(better, d2, best_d2)
+        s, iterations = best_s, NEWTON_ITERATIONS
+    else:
+        s, iterations = s_guess, NEWTON_ITERATIONS_WARM
+    for _ in range(iterations):
+        c, c_s, c_ss, _ = jet(s, t)
+        e = c - p
+        f = ca.dot(e, c_s)
+        fp = ca.sumsqr(c_s) + ca.dot(e, c_ss)
+        # Where the second derivative is not positive (near a local maximum of the distance)
+        # Newton would climb; step downhill by a fixed fraction of the spacing instead.
+        step = ca.if_else(fp > 0, -f / ca.if_else(fp > 0, fp, 1.0),
+                          -ca.sign(f) * 0.25 * _SPACING_RAD)
+        s = s + ca.fmin(ca.fmax(step, -_SPACING_RAD), _SPACING_RAD)
+    return s - TWO_PI * ca.floor(s / TWO_PI)
+
+
+def _field(jet: ca.Function, p, t, s, v_r, k_f, direction):
+    """Φ(p, t) and its ingredients at the closest parameter ``s``, symbolic (ALGORITHM.md §1).
+
+    Returns (Φ, D, T, C(s, t)): the field (3×1, m/s), the distance to the curve (m), the unit
+    tangent in the direction of travel and the closest point (m)."""
+    c, c_s, _, c_t = jet(s, t)
+    diff = p - c
+    dist = ca.norm_2(diff)
+    grad = diff / ca.fmax(dist, _EPS_DISTANCE_M)  # ∇D; its weight G vanishes at D = 0
+    tangent = direction * c_s / ca.norm_2(c_s)
+    g = (2.0 / np.pi) * ca.atan(k_f * dist)
+    h = ca.sqrt(ca.fmax(1.0 - g * g, 0.0))
+    psi_s = -g * grad + h * tangent
+    dot = ca.dot(psi_s, c_t)
+    eta = -dot + ca.sqrt(dot * dot + v_r * v_r - ca.sumsqr(c_t))
+    return eta * psi_s + c_t, dist, tangent, c
+
+
+# ----------------------------------------------------------------- compiled, cached per curve
+def _scalar(name):
+    return ca.SX.sym(name)
+
+
+@lru_cache(maxsize=64)
+def _closest_function(curve, warm: bool) -> ca.Function:
+    p, t, s0 = ca.SX.sym("p", 3), _scalar("t"), _scalar("s_guess")
+    s = _closest(curve.jet_function(), p, t, s0 if warm else None)
+    return ca.Function("closest", [p, t, s0], [s])
+
+
+@lru_cache(maxsize=64)
+def _field_function(curve, warm: bool) -> ca.Function:
+    p, t, s0 = ca.SX.sym("p", 3), _scalar("t"), _scalar("s_guess")
+    v_r, k_f, direction = _scalar("v_r"), _scalar("k_f"), _scalar("direction")
+    jet = curve.jet_function()
+    s = _closest(jet, p, t, s0 if warm else None)
+    phi, dist, tangent, c = _field(jet, p, t, s, v_r, k_f, direction)
+    return ca.Function("field", [p, t, s0, v_r, k_f, direction], [phi, s, dist, tangent, c])
+
+
+@lru_cache(maxsize=64)
+def _horizon_function(curve, n_steps: int, n_agents: int) -> ca.Function:
+    """(p (3), direction; shared t, dt, v_r, k_f) -> positions, velocities (3 × N+1) and the
+    field's ingredients at k = 0, mapped over ``n_agents`` columns."""
+    p0, direction = ca.SX.sym("p", 3), _scalar("direction")
+    t, dt, v_r, k_f = _scalar("t"), _scalar("dt"), _scalar("v_r"), _scalar("k_f")
+    jet = curve.jet_function()
+    p, s, pos, vel, here = p0, None, [], [], None
+    for k in range(n_steps + 1):
+        t_k = t + k * dt
+        s = _closest(jet, p, t_k, s)  # global at k = 0, then warm-started from the last s*
+        phi, dist, tangent, c = _field(jet, p, t_k, s, v_r, k_f, direction)
+        if k == 0:
+            here = [s, dist, tangent, c]
+        pos.append(p)
+        vel.append(phi)
+        p = p + phi * dt
+    one = ca.Function("horizon", [p0, direction, t, dt, v_r, k_f],
+                      [ca.horzcat(*pos), ca.horzcat(*vel), *here])
+    # t, dt, v_r and k_f are shared by all agents (not repeated per column).
+    return one.map("horizon_map", "serial", n_agents, [2, 3, 4, 5], [])
+
+
+# ----------------------------------------------------------------- numpy interface
+def _columns(p_m) -> np.ndarray:
+    return np.atleast_2d(np.asarray(p_m, float)).T
+
+
+def _per_point(value, n: int) -> np.ndarray:
+    return np.broadcast_to(np.asarray(value, float), (n,)).reshape(1, n)
 
 
 def closest_parameter(curve, p_m: np.ndarray, t_s: float,
@@ -36,29 +144,11 @@ def closest_parameter(curve, p_m: np.ndarray, t_s: float,
     moves v_r·T_s per step) only the Newton iterations run, from the guess. The measured
     position of every tick is always searched globally, so results never depend on history.
     """
-    p = np.atleast_2d(np.asarray(p_m, float))
-    spacing = TWO_PI / N_COARSE_SAMPLES
-    if s_guess is None:
-        grid = np.linspace(0.0, TWO_PI, N_COARSE_SAMPLES, endpoint=False)
-        pts = curve.position(grid, t_s)  # (K, 3)
-        d2 = ((p[:, None, :] - pts[None, :, :]) ** 2).sum(-1)
-        s = grid[np.argmin(d2, axis=1)]
-        iterations = NEWTON_ITERATIONS
-    else:
-        s = np.asarray(s_guess, float).copy()
-        iterations = NEWTON_ITERATIONS_WARM
-    jet = getattr(curve, "jet", None) or (
-        lambda s_, t_: (curve.position(s_, t_), curve.d_ds(s_, t_), curve.d_ds2(s_, t_)))
-    for _ in range(iterations):
-        c, cs, css = jet(s, t_s)
-        e = c - p
-        f = (e * cs).sum(-1)
-        fp = (cs * cs).sum(-1) + (e * css).sum(-1)
-        # Where the second derivative is not positive (near a local maximum of the distance)
-        # Newton would climb; step downhill by a fixed fraction of the spacing instead.
-        step = np.where(fp > 0, -f / np.where(fp > 0, fp, 1.0), -np.sign(f) * 0.25 * spacing)
-        s = s + np.clip(step, -spacing, spacing)
-    return np.mod(s, TWO_PI)
+    p = _columns(p_m)
+    n = p.shape[1]
+    guess = np.zeros(n) if s_guess is None else s_guess
+    s = _closest_function(curve, s_guess is not None)(p, float(t_s), _per_point(guess, n))
+    return np.asarray(s).reshape(n)
 
 
 @dataclass(frozen=True)
@@ -86,22 +176,14 @@ def vector_field(curve, p_m: np.ndarray, t_s: float, v_r_mps: float, k_f_per_m: 
     direction : +1 travels along increasing s, −1 against it; scalar or (n,).
     s_guess : optional starting point of the closest-point search (see closest_parameter).
     """
-    p = np.atleast_2d(np.asarray(p_m, float))
-    s = closest_parameter(curve, p, t_s, s_guess)
-    c = curve.position(s, t_s)
-    diff = p - c
-    dist = np.linalg.norm(diff, axis=1)
-    grad = diff / np.maximum(dist, _EPS_DISTANCE_M)[:, None]  # ∇D; its weight G vanishes at D=0
-    cs = curve.d_ds(s, t_s)
-    tangent = np.asarray(direction, float).reshape(-1, 1) * cs / np.linalg.norm(cs, axis=1,
-                                                                               keepdims=True)
-    g = (2.0 / np.pi) * np.arctan(k_f_per_m * dist)
-    h = np.sqrt(np.clip(1.0 - g * g, 0.0, None))
-    psi_s = -g[:, None] * grad + h[:, None] * tangent
-    psi_t = curve.d_dt(s, t_s)
-    dot = (psi_s * psi_t).sum(-1)
-    eta = -dot + np.sqrt(dot * dot + v_r_mps ** 2 - (psi_t * psi_t).sum(-1))
-    return FieldSample(eta[:, None] * psi_s + psi_t, s, dist, tangent, c)
+    p = _columns(p_m)
+    n = p.shape[1]
+    guess = np.zeros(n) if s_guess is None else s_guess
+    phi, s, dist, tangent, c = _field_function(curve, s_guess is not None)(
+        p, float(t_s), _per_point(guess, n), float(v_r_mps), float(k_f_per_m),
+        _per_point(direction, n))
+    return FieldSample(np.asarray(phi).T, np.asarray(s).reshape(n), np.asarray(dist).reshape(n),
+                       np.asarray(tangent).T, np.asarray(c).T)
 
 
 @dataclass(frozen=True)
@@ -113,18 +195,42 @@ class HorizonReference:
     here: FieldSample  # the field at the measured positions (k = 0)
 
 
+class _HorizonBuffers:
+    """Arrays bound once to a mapped horizon Function's zero-copy buffer.
+
+    CasADi stores matrices column-major, so a (3, n) argument is a C-ordered (n, 3) array and a
+    mapped (3, (N + 1)·n) result a C-ordered (n, N + 1, 3) one."""
+
+    def __init__(self, function: ca.Function, n_steps: int, n: int) -> None:
+        self.args = [np.zeros((n, 3)), np.zeros(n), *(np.zeros(1) for _ in range(4))]
+        self.results = [np.zeros((n, n_steps + 1, 3)), np.zeros((n, n_steps + 1, 3)),
+                        np.zeros(n), np.zeros(n), np.zeros((n, 3)), np.zeros((n, 3))]
+        self.buffer, self.evaluate = function.buffer()
+        for i, a in enumerate(self.args):
+            self.buffer.set_arg(i, memoryview(a))
+        for i, r in enumerate(self.results):
+            self.buffer.set_res(i, memoryview(r))
+
+
+@lru_cache(maxsize=16)
+def _horizon_buffers(curve, n_steps: int, n: int) -> _HorizonBuffers:
+    return _HorizonBuffers(_horizon_function(curve, n_steps, n), n_steps, n)
+
+
 def horizon_reference(curve, p_m: np.ndarray, t_s: float, n_steps: int, dt_s: float,
                       v_r_mps: float, k_f_per_m: float,
                       direction: np.ndarray | float = 1.0) -> HorizonReference:
-    """Integrate the field from each agent's position: p̂(k+1) = p̂(k) + Φ(p̂(k), t_k)·T_s."""
-    p = np.atleast_2d(np.asarray(p_m, float)).copy()
-    pos = np.empty((p.shape[0], n_steps + 1, 3))
-    vel = np.empty_like(pos)
-    here = sample = vector_field(curve, p, t_s, v_r_mps, k_f_per_m, direction)
-    for k in range(n_steps + 1):
-        if k:
-            sample = vector_field(curve, p, t_s + k * dt_s, v_r_mps, k_f_per_m, direction,
-                                  s_guess=sample.s_star)
-        pos[:, k], vel[:, k] = p, sample.velocity_mps
-        p = p + sample.velocity_mps * dt_s
-    return HorizonReference(pos, vel, here)
+    """Integrate the field from each agent's position: p̂(k+1) = p̂(k) + Φ(p̂(k), t_k)·T_s.
+
+    The closest point is searched globally at the measured position (k = 0) and refined from
+    the previous step's s* along the horizon."""
+    p = np.atleast_2d(np.asarray(p_m, float))
+    n = p.shape[0]
+    bufs = _horizon_buffers(curve, int(n_steps), n)
+    bufs.args[0][:] = p
+    bufs.args[1][:] = np.broadcast_to(np.asarray(direction, float), (n,))
+    for a, value in zip(bufs.args[2:], (t_s, dt_s, v_r_mps, k_f_per_m)):
+        a[0] = value
+    bufs.evaluate()
+    pos, vel, s, dist, tangent, c = (r.copy() for r in bufs.results)
+    return HorizonReference(pos, vel, FieldSample(vel[:, 0], s, dist, tangent, c))

@@ -1,4 +1,5 @@
-"""Curves: analytic derivatives against central finite differences, and the speed bound."""
+"""Curves: derivatives (CasADi AD of the symbolic form) against central finite differences of
+the numpy form, and the speed bound."""
 
 import numpy as np
 import pytest
@@ -55,11 +56,3 @@ def test_paper_curve_stacks_s_and_minus_s():
     a, b = c.position(s, 0.0), c.position(-s, 0.0)
     np.testing.assert_allclose(a[:, :2], b[:, :2], atol=1e-12)
     assert np.all(b[:, 2] - a[:, 2] > 0.19)
-
-
-@pytest.mark.parametrize("curve", [c for c in CURVES if hasattr(c, "jet")], ids=lambda c: repr(c))
-def test_jet_equals_the_separate_derivatives(curve):
-    c, cs, css = curve.jet(S, T)
-    np.testing.assert_allclose(c, curve.position(S, T), atol=1e-15)
-    np.testing.assert_allclose(cs, curve.d_ds(S, T), atol=1e-15)
-    np.testing.assert_allclose(css, curve.d_ds2(S, T), atol=1e-15)
