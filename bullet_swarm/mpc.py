@@ -308,14 +308,97 @@ class AgentMPC:
                            minlength=self._a_shape[0])
 
 
-def solve_swarm(controllers: list[AgentMPC], x0, x_ref, normals, offsets, u_prev
-                ) -> list[MPCResult]:
-    """Every agent's own solve, with the problems' numbers built in one batch.
+@dataclass
+class SwarmResult:
+    """One tick's solves for n agents (arrays over agents)."""
 
-    The agents' problems stay separate (one solver per agent, each with its own warm start);
-    only the numpy work of filling them is shared, since all agents have the same parameters.
-    x0 (n, 6), x_ref (n, N, 6), normals (n, N, M, d), offsets (n, N, M), u_prev (n, 3).
+    u_mps2: np.ndarray  # (n, 3) commands
+    u_plan_mps2: np.ndarray  # (n, N, 3) planned input sequences
+    slack_max_mps: np.ndarray  # (n,) largest ORCA slack of each agent
+    success: np.ndarray  # (n,) bool; False: that agent's solver failed and it brakes
+    solve_time_s: float  # wall time of all n solves together
+
+
+def default_threads(n_agents: int, solver: str) -> int:
+    """Threads for the agents' solves: the CPUs this process may use, at most one per agent
+    and 4 (a thread is started per call), and 1 for IPOPT (its linear solver, MUMPS, is not
+    thread-safe)."""
+    import os
+    if solver == "ipopt":
+        return 1
+    cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    return max(1, min(cpus or 1, n_agents, 4))
+
+
+class SwarmMPC:
+    """The n agents' MPCs, solved in one call of CasADi's ``map`` over the agents.
+
+    The problems stay separate (the method is distributed: each agent's QP has its own
+    numbers); only the Python work is shared: the numbers of all problems are built in one
+    numpy batch and the n solves run in one mapped Function, on ``threads`` threads. Each
+    agent's solution is independent of the others and of the thread that computes it, so the
+    results equal n separate :class:`AgentMPC` solves exactly (tested).
     """
-    g, a_nz, lba, uba = controllers[0].problem_data(x0, x_ref, normals, offsets, u_prev)
-    return [c.solve_data(x0[i, 3:], g[i], a_nz[i], lba[i], uba[i])
-            for i, c in enumerate(controllers)]
+
+    def __init__(self, params: MPCParams, n_agents: int, threads: int | None = None):
+        self.p, self.n = params, int(n_agents)
+        self.threads = default_threads(self.n, params.solver) if threads is None else threads
+        self.agent = AgentMPC(params)  # builds the problem; its function is the one mapped
+        a = self.agent
+        mapped = (a._function.map(self.n, "thread", self.threads) if self.threads > 1
+                  else a._function.map(self.n, "serial"))
+        # Column-major (len, n) CasADi matrices are C-ordered (n, len) numpy arrays.
+        self._P = np.zeros((self.n, int(a._slices[-1])))
+        self._Z = np.zeros((self.n, a.n_u + a.n_slack))
+        self._buffer, self._evaluate = mapped.buffer()
+        self._buffer.set_arg(0, memoryview(self._P))
+        self._buffer.set_res(0, memoryview(self._Z))
+        n_rows = a._a_shape[0]
+        self._rows_batch = (a._a_rows[None, :] + n_rows * np.arange(self.n)[:, None]).ravel()
+
+    def solve(self, x0, x_ref, normals, offsets, u_prev) -> SwarmResult:
+        """Every agent's next command. x0 (n, 6), x_ref (n, N, 6), normals (n, N, M, d),
+        offsets (n, N, M), u_prev (n, 3); see :meth:`AgentMPC.problem_data`. A failed solve
+        (detected as in :meth:`AgentMPC.solve`) makes that agent brake; never raises."""
+        a, n, horizon = self.agent, self.n, self.p.horizon
+        x0 = np.asarray(x0, float)
+        g, a_nz, lba, uba = a.problem_data(x0, x_ref, normals, offsets, u_prev)
+        s = a._slices
+        P = self._P
+        P[:, s[0]:s[1]], P[:, s[1]:s[2]], P[:, s[2]:s[3]], P[:, s[3]:s[4]] = g, a_nz, lba, uba
+        P[:, s[4]:s[5]] = self._Z  # previous solutions as warm starts
+        t0 = time.perf_counter()
+        try:
+            self._evaluate()
+            ok = np.ones(n, bool)
+        except RuntimeError:
+            ok = self._solve_one_by_one()
+        dt = time.perf_counter() - t0
+        z = self._Z.copy()
+        az = np.bincount(self._rows_batch, weights=(a_nz * z[:, a._a_cols]).ravel(),
+                         minlength=n * a._a_shape[0]).reshape(n, -1)
+        tol = FEASIBILITY_TOL
+        ok &= (np.isfinite(z).all(1) & (az >= lba - tol).all(1) & (az <= uba + tol).all(1)
+               & (z >= a._lbx - tol).all(1) & (z <= a._ubx + tol).all(1))
+        u_plan = z[:, :a.n_u].reshape(n, horizon, 3)
+        u = np.clip(u_plan[:, 0], -self.p.u_max_mps2, self.p.u_max_mps2)
+        slack = (np.maximum(z[:, a.n_u:].max(1), 0.0) if a.n_slack else np.zeros(n))
+        if not ok.all():
+            bad = ~ok
+            self._Z[bad] = 0.0
+            u[bad] = a._brake(x0[bad, 3:])
+            u_plan[bad] = u[bad][:, None, :]
+            slack[bad] = 0.0
+        return SwarmResult(u, u_plan, slack, ok, dt)
+
+    def _solve_one_by_one(self) -> np.ndarray:
+        """After the mapped call raised: each agent alone, to tell which solves failed."""
+        a, ok = self.agent, np.ones(self.n, bool)
+        for i in range(self.n):
+            a._P[:] = self._P[i]
+            try:
+                a._evaluate()
+                self._Z[i] = a._z
+            except RuntimeError:
+                ok[i] = False
+        return ok

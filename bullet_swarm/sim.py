@@ -18,7 +18,7 @@ from . import metrics
 from .avoidance import AvoidanceParams, right_hand_bias, select_neighbours, swarm_rows
 from .field import horizon_reference
 from .log import TrajectoryLog
-from .mpc import AgentMPC, MPCParams, solve_swarm
+from .mpc import MPCParams, SwarmMPC
 from .pointmass import PointMassFleet
 from .scenario import Scenario
 from .world import World, agent_colors
@@ -130,7 +130,7 @@ def simulate(sc: Scenario, *, progress: bool = True,
     n_ticks = int(round(sc.duration_s / dt))
     direction = sc.directions()
     av = avoidance_params(sc)
-    controllers = [AgentMPC(mpc_params(sc)) for _ in range(n)]
+    controllers = SwarmMPC(mpc_params(sc), n)
     u_prev = np.zeros((n, 3))
     lead = dt * np.arange(1, sc.mpc.N + 1)[:, None]  # time ahead of each horizon step, s
     extra = {}
@@ -171,12 +171,9 @@ def simulate(sc: Scenario, *, progress: bool = True,
                 x_ref = np.concatenate(
                     [ref.positions_m[:, 1:] + bias[:, None, :] * lead,
                      ref.velocities_mps[:, 1:] + bias[:, None, :]], axis=2)  # (n, N, 6)
-                results = solve_swarm(controllers, np.concatenate([p, v], axis=1), x_ref,
-                                      normals, offsets, u_prev)
-                u = np.array([r.u_mps2 for r in results])
-                solve_t = np.array([r.solve_time_s for r in results])
-                slack = np.array([r.slack_max_mps for r in results])
-                ok = np.array([r.success for r in results])
+                res = controllers.solve(np.concatenate([p, v], axis=1), x_ref, normals,
+                                        offsets, u_prev)
+                u = res.u_mps2
                 fleet.step(u, dt)
                 u_prev = u
                 if particles is not None:
@@ -187,7 +184,8 @@ def simulate(sc: Scenario, *, progress: bool = True,
                            reference_velocities_mps=here.velocity_mps,
                            curve_distance_m=here.distance_m, curve_point_m=here.closest_m,
                            s_star_rad=here.s_star,
-                           solve_time_s=solve_t, slack_mps=slack, solver_ok=ok,
+                           solve_time_s=np.full(n, res.solve_time_s / n),
+                           slack_mps=res.slack_max_mps, solver_ok=res.success,
                            neighbours=[len(x) for x in nbrs], **model_row)
                 for pair in fleet.contacts():
                     contacts.append((t + dt, *pair))

@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 
 from bullet_swarm import scenario, sim
-from bullet_swarm.mpc import SLACK_ACTIVE_MPS, AgentMPC, MPCParams, prediction_matrices
+from bullet_swarm.mpc import (SLACK_ACTIVE_MPS, AgentMPC, MPCParams, SwarmMPC,
+                              prediction_matrices)
 
 N, M = 10, 7
 
@@ -157,3 +158,67 @@ def test_batched_problem_data_equals_one_agent_at_a_time():
     for i, pr in enumerate(probs):
         for got, want in zip(batch, mpc.problem_data(*pr)):
             np.testing.assert_allclose(got[i], want, rtol=1e-13, atol=1e-15)
+
+
+def swarm_problems(rng, n, ticks):
+    """``ticks`` batches of n random problems (arrays with a leading agent axis)."""
+    return [tuple(np.stack(parts) for parts in zip(*(random_problem(rng) for _ in range(n))))
+            for _ in range(ticks)]
+
+
+@pytest.mark.parametrize("threads", [1, 2])
+def test_swarm_solve_equals_separate_agent_solves(threads):
+    """The mapped solve (serial or on threads) gives each agent exactly what its own AgentMPC
+    gives, tick after tick (so warm starts are carried per agent, not mixed)."""
+    n = 5
+    swarm = SwarmMPC(MPCParams(orca_dims=2), n, threads=threads)
+    agents = [AgentMPC(MPCParams(orca_dims=2)) for _ in range(n)]
+    for x0, x_ref, nrm, off, u_prev in swarm_problems(np.random.default_rng(11), n, 4):
+        res = swarm.solve(x0, x_ref, nrm, off, u_prev)
+        for i, agent in enumerate(agents):
+            alone = agent.solve(x0[i], x_ref[i], nrm[i], off[i], u_prev[i])
+            np.testing.assert_allclose(res.u_mps2[i], alone.u_mps2, rtol=0, atol=1e-12)
+            np.testing.assert_allclose(res.u_plan_mps2[i], alone.u_plan_mps2, rtol=0, atol=1e-12)
+            assert res.slack_max_mps[i] == pytest.approx(alone.slack_max_mps, abs=1e-12)
+            assert res.success[i] and alone.success
+
+
+def test_swarm_failures_brake_only_the_agents_that_failed(monkeypatch):
+    n = 4
+    swarm = SwarmMPC(MPCParams(orca_dims=2), n, threads=1)
+    x0, x_ref, nrm, off, u_prev = swarm_problems(np.random.default_rng(12), n, 1)[0]
+    good = swarm.solve(x0, x_ref, nrm, off, u_prev)
+    brake = np.clip(-x0[:, 3:] / 0.05, -1.0, 1.0)
+
+    # 1. A solution that violates its constraints (here: NaN) counts as a failure.
+    real = swarm._evaluate
+
+    def corrupt_agent_1():
+        real()
+        swarm._Z[1] = np.nan
+
+    monkeypatch.setattr(swarm, "_evaluate", corrupt_agent_1)
+    res = swarm.solve(x0, x_ref, nrm, off, u_prev)
+    assert res.success.tolist() == [True, False, True, True]
+    np.testing.assert_allclose(res.u_mps2[1], brake[1])
+    np.testing.assert_allclose(res.u_mps2[[0, 2, 3]], good.u_mps2[[0, 2, 3]], atol=1e-9)
+
+    # 2. The mapped call raises: each agent is solved alone, and only agent 2's solver fails.
+    def crash():
+        raise RuntimeError("simulated solver crash")
+
+    monkeypatch.setattr(swarm, "_evaluate", crash)
+    calls = []
+    real_one = swarm.agent._evaluate
+
+    def fail_third():
+        calls.append(1)
+        if len(calls) == 3:
+            raise RuntimeError("simulated solver crash")
+        real_one()
+
+    monkeypatch.setattr(swarm.agent, "_evaluate", fail_third)
+    res = swarm.solve(x0, x_ref, nrm, off, u_prev)
+    assert res.success.tolist() == [True, True, False, True]
+    np.testing.assert_allclose(res.u_mps2[2], brake[2])
+    assert np.all(np.isfinite(res.u_mps2))
