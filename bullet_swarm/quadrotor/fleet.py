@@ -1,9 +1,17 @@
 """QuadrotorFleet: n rigid-body Crazyflies in the World, flown by acceleration commands.
 
-Owns the drones' PyBullet bodies and the per-physics-step loop: measured state → inner loop
-(control.py) → motor lag (rotors.py) → per-rotor thrust and yaw reaction torque applied to the
-bodies → optional external forces (downwash) → ``p.stepSimulation``. It offers the same
-interface as the point-mass model, so the swarm loop can use either.
+Owns the drones' PyBullet bodies and the per-physics-step loop: measured state (one pose and one
+velocity read per drone) → inner loop, motor lag and rotor wrench (kernel.py: control.py and
+rotors.py compiled into one function) → optional external forces (downwash hook) → the wrench
+applied to the bodies → ``p.stepSimulation``. It offers the same interface as the point-mass
+model, so the swarm loop can use either.
+
+Rotor forces: each rotor's thrust acts along body z at the rotor's position, and the rotors'
+drag gives a yaw reaction torque. For a rigid body this system of forces is applied through its
+exact resultant: one force (0, 0, ΣT) at the centre of mass and one torque Σ r_i × T_i ẑ + yaw
+reaction, both in the body frame (``rotors.body_torques_Nm``), i.e. 2 PyBullet calls per drone
+instead of 5. The per-rotor application is kept as a reference path (``per_rotor_reference``),
+and a test checks that both give the same trajectories.
 
 PyBullet specifics handled here:
 
@@ -13,19 +21,25 @@ PyBullet specifics handled here:
 * PyBullet's default linear and angular damping (0.04 each) are set to zero: they are not
   physical for a 27 g body and would act as an unmodelled drag; sleeping is disabled, or a
   hovering drone, nearly still, could be frozen by the deactivation logic;
-* forces are given in WORLD_FRAME with world positions (for the base, PyBullet takes the
-  moment about the centre of mass from the position given) and are cleared by each
-  ``stepSimulation``, so they are applied again every step.
+* external forces are cleared by each ``stepSimulation``, so they are applied again every
+  step. A WORLD_FRAME force's moment is taken, when the call is made, about the base's position
+  at that moment; the fleet applies its wrench in LINK_FRAME at the centre of mass (after the
+  hook, see ``external_force_hook``), so a hook that moves a body (tests pin sensor drones)
+  neither gives it a moment arm nor leaves the rotor thrust pointing along a stale body z;
+* reads and applies pass the client id positionally: keyword parsing costs ~30 % of a call.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+from itertools import chain
 from typing import Callable, Optional
 
 import numpy as np
 import pybullet as p
 
 from bullet_swarm.quadrotor.control import ControllerGains, GeometricController, quat_to_rotmat
+from bullet_swarm.quadrotor.kernel import STATE_SIZE, CompiledStep, reference_step
 from bullet_swarm.quadrotor.params import URDF_PATH, CrazyflieParams
 from bullet_swarm.quadrotor.rotors import MotorLag, rotor_thrusts_N, yaw_reaction_torque_Nm
 from bullet_swarm.world import World
@@ -36,6 +50,45 @@ _COLORED_VISUAL_SHAPES = (0, 1, 2, 7, 8, 9, 10)
 
 #: Bodies farther apart than this (times the footprint) cannot touch: skip the exact test.
 _BROADPHASE_FACTOR = 2.2
+
+_ORIGIN = (0.0, 0.0, 0.0)
+_flatten = chain.from_iterable
+
+#: What an external force hook may return: None, or world-frame (forces_N (n, 3),
+#: torques_Nm (n, 3)) about each centre of mass.
+Wrench = Optional[tuple[np.ndarray, np.ndarray]]
+
+
+@dataclass(frozen=True)
+class StepState:
+    """The fleet's state as read at the start of a physics step, world frame, one row a drone.
+
+    ``raw`` is the (n, 13) array the inner loop was fed (kernel.py's state layout); the
+    properties are views of it. A new object (and array) is made at every physics step, so
+    one kept by a caller stays as it was.
+    """
+
+    raw: np.ndarray
+
+    @property
+    def positions_m(self) -> np.ndarray:
+        """(n, 3) centres of mass."""
+        return self.raw[:, 0:3]
+
+    @property
+    def quaternions_xyzw(self) -> np.ndarray:
+        """(n, 4) orientations, body → world, PyBullet's order."""
+        return self.raw[:, 3:7]
+
+    @property
+    def velocities_mps(self) -> np.ndarray:
+        """(n, 3) linear velocities of the centres of mass."""
+        return self.raw[:, 7:10]
+
+    @property
+    def angular_velocities_radps(self) -> np.ndarray:
+        """(n, 3) angular velocities, world frame."""
+        return self.raw[:, 10:13]
 
 
 class QuadrotorFleet:
@@ -52,20 +105,33 @@ class QuadrotorFleet:
         RGBA per drone, values in [0, 1].
     params : CrazyflieParams
     gains : ControllerGains
+    per_rotor_reference : bool
+        For tests only: run the inner loop in numpy (``kernel.reference_step``) and apply each
+        rotor's thrust at its position plus the yaw torque (5 PyBullet calls per drone, all
+        before the hook), the independent computation the fast path is checked against.
 
     Attributes
     ----------
-    external_force_hook : callable(fleet, step_index) or None
-        Called every physics step after the rotor forces are applied and before
-        ``stepSimulation``; ``step_index`` counts physics steps since the fleet was made.
-        Forces it applies with ``p.applyExternalForce`` act during that step only.
+    external_force_hook : callable(fleet, step_index) -> None or (forces_N, torques_Nm)
+        Called every physics step before ``stepSimulation``, after the inner loop has updated
+        the rotor speeds (``rotor_thrusts_N`` gives this step's thrusts) and ``step_state``;
+        ``step_index`` counts physics steps since the fleet was made. Forces it applies with
+        ``p.applyExternalForce`` act during that step only. It may instead (or as well) return
+        a wrench, world frame, about each centre of mass: forces_N (n, 3) and torques_Nm
+        (n, 3), which the fleet adds to the rotor wrench it applies after the hook (no extra
+        PyBullet calls). It may move bodies (``resetBasePositionAndOrientation``): the fleet's
+        wrench, body frame at the centre of mass, then acts on the body where it was put.
+    step_state : StepState or None
+        Positions, orientations and velocities read at the start of the current (or, between
+        steps, the last) physics step; None before the first step.
     yaw_sp_rad : (n,) array
         Heading each drone holds (0 at the start).
     """
 
     def __init__(self, world: World, positions_m: np.ndarray, colors: np.ndarray,
                  params: CrazyflieParams = CrazyflieParams(),
-                 gains: ControllerGains = ControllerGains()) -> None:
+                 gains: ControllerGains = ControllerGains(), *,
+                 per_rotor_reference: bool = False) -> None:
         positions_m = np.asarray(positions_m, dtype=float)
         colors = np.asarray(colors, dtype=float)
         if positions_m.ndim != 2 or positions_m.shape[1] != 3:
@@ -92,39 +158,49 @@ class QuadrotorFleet:
             self.body_ids.append(bid)
         world.body_ids.extend(self.body_ids)
         self.n = n
-        self.motors = MotorLag(np.full((n, 4), params.hover_rpm), self.dt_s, params)
+        hover = np.full((n, 4), params.hover_rpm)
+        if per_rotor_reference:
+            self._motors: Optional[MotorLag] = MotorLag(hover, self.dt_s, params)
+            self._kernel: Optional[CompiledStep] = None
+        else:
+            self._motors = None
+            self._kernel = CompiledStep(self.controller, n, self.dt_s, hover)
         self.yaw_sp_rad = np.zeros(n)
-        self.external_force_hook: Optional[Callable[["QuadrotorFleet", int], None]] = None
+        self.external_force_hook: Optional[Callable[["QuadrotorFleet", int], Wrench]] = None
+        self.step_state: Optional[StepState] = None
         self.step_index = 0
         self._rotor_pos_body = params.rotor_positions_m          # (4, 3)
 
     # ----- measured state -----
-    def _read(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    def _read(self) -> np.ndarray:
+        """(n, 13) state, kernel.py's layout: one pose and one velocity call per drone."""
         cid = self._cid
         get_pose, get_velocity = p.getBasePositionAndOrientation, p.getBaseVelocity
-        poses = [get_pose(b, physicsClientId=cid) for b in self.body_ids]
-        twists = [get_velocity(b, physicsClientId=cid) for b in self.body_ids]
-        pos, quat = zip(*poses)
-        vel, omega = zip(*twists)
-        return np.array(pos), np.array(quat), np.array(vel), np.array(omega)
+        values = _flatten(_flatten(get_pose(b, cid) + get_velocity(b, cid)
+                                   for b in self.body_ids))
+        return np.fromiter(values, float, STATE_SIZE * self.n).reshape(self.n, STATE_SIZE)
 
     def state(self) -> tuple[np.ndarray, np.ndarray]:
         """(positions_m (n, 3), velocities_mps (n, 3)) of the centres of mass, world frame."""
-        pos, _, vel, _ = self._read()
-        return pos, vel
+        raw = self._read()
+        return raw[:, 0:3], raw[:, 7:10]
 
     def attitude_quat(self) -> np.ndarray:
         """Orientations, (n, 4) quaternions xyzw (PyBullet's order), body → world."""
-        return np.array([p.getBasePositionAndOrientation(b, physicsClientId=self._cid)[1]
+        return np.array([p.getBasePositionAndOrientation(b, self._cid)[1]
                          for b in self.body_ids])
+
+    @property
+    def _rpm(self) -> np.ndarray:
+        return self._kernel.rpm if self._kernel is not None else self._motors.rpm
 
     def rotor_speeds_rpm(self) -> np.ndarray:
         """Actual (lagged) rotor speeds during the last physics step, (n, 4), rpm."""
-        return self.motors.rpm.copy()
+        return self._rpm.copy()
 
     def rotor_thrusts_N(self) -> np.ndarray:
         """Thrust of each rotor during the last physics step, (n, 4), newtons."""
-        return rotor_thrusts_N(self.motors.rpm, self.params)
+        return rotor_thrusts_N(self._rpm, self.params)
 
     # ----- stepping -----
     def steps_for(self, duration_s: float) -> int:
@@ -146,15 +222,57 @@ class QuadrotorFleet:
         n_steps = self.steps_for(duration_s)
         # The thrust vector and attitude set-points depend on the held command only.
         force, desired = self.controller.setpoint(accel, self.yaw_sp_rad)
+        if self._kernel is None:
+            setpoint = np.column_stack([force, desired.reshape(self.n, 9)])
+            for _ in range(n_steps):
+                self._physics_step_per_rotor(setpoint)
+            return
+        self._kernel.setpoint[:, :3] = force
+        self._kernel.setpoint[:, 3:] = desired.reshape(self.n, 9)
         for _ in range(n_steps):
-            self._physics_step(force, desired)
+            self._physics_step()
 
-    def _physics_step(self, force: np.ndarray, desired: np.ndarray) -> None:
-        pos, quat, _, omega_world = self._read()
-        rot = quat_to_rotmat(quat)
-        omega_body = np.einsum("nji,nj->ni", rot, omega_world)      # Rᵀ ω
-        rpm = self.motors.step(
-            self.controller.rotor_speeds_from_setpoint(force, desired, rot, omega_body))
+    def _physics_step(self) -> None:
+        raw = self._read()
+        self.step_state = StepState(raw)
+        kernel = self._kernel
+        kernel.state[...] = raw
+        kernel()
+        forces, torques = kernel.force_N, kernel.torque_Nm
+        hook = self.external_force_hook
+        if hook is not None:
+            extra = hook(self, self.step_index)
+            if extra is not None:
+                f_body, tau_body = self._body_frame(extra, raw)
+                forces, torques = forces + f_body, torques + tau_body
+        cid, link_frame = self._cid, p.LINK_FRAME
+        apply_force, apply_torque = p.applyExternalForce, p.applyExternalTorque
+        for bid, f_i, tau_i in zip(self.body_ids, forces.tolist(), torques.tolist()):
+            apply_force(bid, -1, f_i, _ORIGIN, link_frame, cid)
+            apply_torque(bid, -1, tau_i, link_frame, cid)
+        p.stepSimulation(cid)
+        self.step_index += 1
+
+    def _body_frame(self, wrench, raw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """A hook's world-frame wrench in the body frames of the attitudes read (Rᵀ f, Rᵀ τ)."""
+        try:
+            forces, torques = (np.asarray(w, dtype=float) for w in wrench)
+        except (TypeError, ValueError) as err:
+            raise TypeError("external_force_hook must return None or (forces_N, torques_Nm)"
+                            ) from err
+        if forces.shape != (self.n, 3) or torques.shape != (self.n, 3):
+            raise ValueError(f"external_force_hook returned forces {forces.shape} and torques "
+                             f"{torques.shape}, both must have shape ({self.n}, 3)")
+        rot = quat_to_rotmat(raw[:, 3:7])
+        return (np.einsum("nji,nj->ni", rot, forces), np.einsum("nji,nj->ni", rot, torques))
+
+    def _physics_step_per_rotor(self, setpoint: np.ndarray) -> None:
+        """The reference path: numpy inner loop, each rotor's thrust applied at its position."""
+        raw = self._read()
+        self.step_state = StepState(raw)
+        pos = raw[:, 0:3]
+        rot = quat_to_rotmat(raw[:, 3:7])
+        rpm, _, _ = reference_step(self.controller, self._motors, raw, setpoint)
         thrust = rotor_thrusts_N(rpm, self.params)                   # (n, 4)
         yaw_torque = yaw_reaction_torque_Nm(rpm, self.params)       # (n,)
         body_z = rot[:, :, 2]                                        # (n, 3)
@@ -162,14 +280,18 @@ class QuadrotorFleet:
         points = (pos[:, None, :] + np.einsum("nij,rj->nri", rot, self._rotor_pos_body)).tolist()
         torques = (yaw_torque[:, None] * body_z).tolist()
         cid, world_frame = self._cid, p.WORLD_FRAME
-        apply_force, apply_torque = p.applyExternalForce, p.applyExternalTorque
         for bid, f_i, x_i, tau_i in zip(self.body_ids, forces, points, torques):
             for f_r, x_r in zip(f_i, x_i):
-                apply_force(bid, -1, f_r, x_r, world_frame, physicsClientId=cid)
-            apply_torque(bid, -1, tau_i, world_frame, physicsClientId=cid)
+                p.applyExternalForce(bid, -1, f_r, x_r, world_frame, cid)
+            p.applyExternalTorque(bid, -1, tau_i, world_frame, cid)
         if self.external_force_hook is not None:
-            self.external_force_hook(self, self.step_index)
-        p.stepSimulation(physicsClientId=cid)
+            extra = self.external_force_hook(self, self.step_index)
+            if extra is not None:
+                f_body, tau_body = self._body_frame(extra, raw)
+                for bid, f_i, tau_i in zip(self.body_ids, f_body.tolist(), tau_body.tolist()):
+                    p.applyExternalForce(bid, -1, f_i, _ORIGIN, p.LINK_FRAME, cid)
+                    p.applyExternalTorque(bid, -1, tau_i, p.LINK_FRAME, cid)
+        p.stepSimulation(cid)
         self.step_index += 1
 
     # ----- contacts -----
