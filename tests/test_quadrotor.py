@@ -255,3 +255,185 @@ def test_motor_lag_is_first_order_with_the_stated_time_constants():
         [[PARAMS.motor_tau_up_s], [PARAMS.motor_tau_down_s]]))
     np.testing.assert_allclose(speeds, expected, rtol=1e-12)
     assert np.all(lag.step(np.full((2, 4), 1e6)) <= PARAMS.rotor_max_rpm)
+
+
+# ----- the compiled inner loop and the fast physics step -----
+
+def random_inputs(n: int, seed: int):
+    """States (n, 13), commands and rotor speeds spread well past every limit: half the drones
+    near level, half at any attitude; commands up to ±3 g per axis; speeds over the full range."""
+    rng = np.random.default_rng(seed)
+    quat = rng.normal(size=(n, 4))
+    quat[: n // 2] = [0.0, 0.0, 0.0, 1.0] + rng.normal(0.0, 0.1, (n // 2, 4))
+    quat /= np.linalg.norm(quat, axis=1, keepdims=True)
+    state = np.column_stack([rng.normal(size=(n, 3)), quat, rng.normal(size=(n, 3)),
+                             rng.normal(0.0, 2.0, (n, 3))])
+    accel = rng.normal(0.0, 10.0, (n, 3))
+    yaw = rng.uniform(-math.pi, math.pi, n)
+    rpm = rng.uniform(PARAMS.rotor_min_rpm, PARAMS.rotor_max_rpm, (n, 4))
+    return state, accel, yaw, rpm
+
+
+@pytest.mark.parametrize("jit", [True, False])
+def test_compiled_inner_loop_equals_the_numpy_reference(jit):
+    from bullet_swarm.quadrotor.control import GeometricController
+    from bullet_swarm.quadrotor.kernel import CompiledStep, reference_step
+    from bullet_swarm.quadrotor.rotors import MotorLag
+    n = 300
+    state, accel, yaw, rpm = random_inputs(n, seed=7)
+    controller = GeometricController(PARAMS, GAINS)
+    force, desired = controller.setpoint(accel, yaw)
+    setpoint = np.column_stack([force, desired.reshape(n, 9)])
+    # The sample must exercise the mixer's saturation on both sides.
+    rot = quat_to_rotmat(state[:, 3:7])
+    commanded = controller.rotor_speeds_from_setpoint(
+        force, desired, rot, np.einsum("nji,nj->ni", rot, state[:, 10:13]))
+    assert np.sum(np.any(commanded >= PARAMS.rotor_max_rpm * (1 - 1e-12), axis=1)) > n // 20
+    assert np.sum(np.any(commanded <= PARAMS.rotor_min_rpm + 1e-3, axis=1)) > n // 20
+
+    kernel = CompiledStep(controller, n, DT_S, rpm, jit=jit)
+    kernel.hold(accel, yaw)
+    np.testing.assert_allclose(kernel.setpoint, setpoint, rtol=1e-9, atol=1e-12)
+    kernel.state[...] = state
+    kernel()
+    rpm_ref, force_ref, torque_ref = reference_step(controller, MotorLag(rpm, DT_S, PARAMS),
+                                                    state, setpoint)
+    # A thrust that should be 0 comes out as ±1e-18 N from either rounding, which √ turns into
+    # 1e-4 rpm; the thrusts (what acts on the body) agree to 1e-9 of full scale.
+    np.testing.assert_allclose(kernel.rpm, rpm_ref, rtol=1e-9, atol=1e-3)
+    f_hi = PARAMS.rotor_max_thrust_N
+    np.testing.assert_allclose(PARAMS.thrust_coeff_N_per_rpm2 * kernel.rpm ** 2,
+                               PARAMS.thrust_coeff_N_per_rpm2 * rpm_ref ** 2,
+                               rtol=1e-9, atol=1e-9 * f_hi)
+    np.testing.assert_allclose(kernel.force_N, force_ref, rtol=1e-9, atol=1e-9 * f_hi)
+    np.testing.assert_allclose(kernel.torque_Nm, torque_ref, rtol=1e-9,
+                               atol=1e-9 * f_hi * PARAMS.arm_m)
+
+
+def test_mixer_treats_each_drone_alone():
+    """A drone whose exact allocation fits keeps it even when another drone saturates."""
+    mixer = Mixer(PARAMS)
+    rng = np.random.default_rng(2)
+    collective = rng.uniform(-0.1, 0.8, 200)
+    torque = rng.uniform(-4e-3, 4e-3, (200, 3))
+    batch = mixer.thrusts_N(collective, torque)
+    alone = np.vstack([mixer.thrusts_N(collective[i:i + 1], torque[i:i + 1])
+                       for i in range(200)])
+    np.testing.assert_allclose(batch, alone, rtol=1e-12, atol=1e-15)   # matmul rounding only
+
+
+def fly_aggressively(per_rotor_reference: bool) -> tuple[np.ndarray, np.ndarray]:
+    """0.5 s of tilting, climbing, braking and yawing commands, some beyond the limits (drone 2
+    saturates its rotors), for three drones; the states read at every physics step,
+    (steps, 3, 13), and the rotor speeds during it, (steps, 3, 4)."""
+    commands = [[[8.0, 0.0, 1.0], [0.0, -6.0, -3.0], [9.0, 9.0, 30.0]],
+                [[-8.0, 3.0, -2.0], [3.0, 8.0, 4.0], [-20.0, 0.0, -40.0]]]
+    states, speeds = [], []
+    with World(physics_hz=240.0) as w:
+        fleet = QuadrotorFleet(w, [[0, 0, 2.0], [3.0, 0, 2.0], [0, 3.0, 2.0]],
+                               agent_colors(3), per_rotor_reference=per_rotor_reference)
+        fleet.yaw_sp_rad = np.array([0.0, 0.6, -1.0])
+
+        def record(f: QuadrotorFleet, step_index: int) -> None:
+            states.append(f.step_state.raw.copy())
+            speeds.append(f.rotor_speeds_rpm())
+
+        fleet.external_force_hook = record
+        for k in range(5):
+            fleet.step(np.array(commands[k % 2]), 0.1)
+    return np.array(states), np.array(speeds)
+
+
+def test_net_wrench_flies_like_thrusts_applied_at_the_rotors():
+    """The fast path (compiled inner loop, one force at the centre of mass and one torque, both
+    body frame) against the reference (numpy inner loop, four world-frame thrusts at the rotor
+    positions and a yaw torque): the same rigid-body wrench, so the same flight; and the fast
+    path is deterministic."""
+    fast, speeds = fly_aggressively(per_rotor_reference=False)
+    reference, _ = fly_aggressively(per_rotor_reference=True)
+    assert len(fast) == 120
+    tilt = tilt_rad(quat_to_rotmat(fast[:, :, 3:7].reshape(-1, 4)))
+    assert tilt.max() > math.radians(20.0)                         # it was aggressive
+    assert speeds[:, 2].max() > 0.99 * PARAMS.rotor_max_rpm        # and saturated
+    assert speeds[:, 2].min() < 0.3 * PARAMS.hover_rpm
+    # Rounding differs (sums in another order), so not bit-equal: 1e-13 m seen after 0.5 s.
+    np.testing.assert_allclose(fast[:, :, 0:3], reference[:, :, 0:3], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(fast[:, :, 3:7], reference[:, :, 3:7], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(fast[:, :, 7:], reference[:, :, 7:], rtol=0, atol=1e-7)
+    np.testing.assert_array_equal(fly_aggressively(per_rotor_reference=False)[0], fast)
+
+
+def test_step_state_is_what_the_step_started_from(world):
+    fleet = make_fleet(world, [[0, 0, 1.0], [1.0, 0, 1.5]])
+    assert fleet.step_state is None
+    seen = []
+
+    def check(f: QuadrotorFleet, step_index: int) -> None:
+        s = f.step_state
+        poses = [p.getBasePositionAndOrientation(b, physicsClientId=world.client)
+                 for b in f.body_ids]
+        twists = [p.getBaseVelocity(b, physicsClientId=world.client) for b in f.body_ids]
+        np.testing.assert_array_equal(s.positions_m, [q[0] for q in poses])
+        np.testing.assert_array_equal(s.quaternions_xyzw, [q[1] for q in poses])
+        np.testing.assert_array_equal(s.velocities_mps, [v[0] for v in twists])
+        np.testing.assert_array_equal(s.angular_velocities_radps, [v[1] for v in twists])
+        seen.append(s)
+
+    fleet.external_force_hook = check
+    fleet.step(np.array([[2.0, 0.0, 1.0], [0.0, 0.0, -1.0]]), 0.05)
+    assert len(seen) == 12
+    first = seen[0].raw.copy()
+    assert not np.array_equal(seen[-1].raw, first)       # it moved ...
+    np.testing.assert_array_equal(seen[0].raw, first)    # ... and what was kept stays as read
+
+
+@pytest.mark.parametrize("per_rotor_reference", [False, True])
+def test_a_wrench_returned_by_the_hook_acts_like_one_it_applies(per_rotor_reference):
+    """A world-frame force and torque about the centre of mass, once returned by the hook and
+    once applied by the hook itself with PyBullet: the same trajectory."""
+    force_N = np.array([[0.05, -0.02, 0.1], [-0.03, 0.0, -0.05]])
+    torque_Nm = np.array([[2e-5, -1e-5, 4e-6], [0.0, 3e-5, -5e-6]])
+
+    def fly(returned: bool) -> np.ndarray:
+        with World(physics_hz=240.0) as w:
+            fleet = QuadrotorFleet(w, [[0, 0, 2.0], [2.0, 0, 2.0]], agent_colors(2),
+                                   per_rotor_reference=per_rotor_reference)
+
+            def push(f: QuadrotorFleet, step_index: int):
+                if returned:
+                    return force_N, torque_Nm
+                for bid, x, fi, ti in zip(f.body_ids, f.step_state.positions_m, force_N,
+                                          torque_Nm):
+                    p.applyExternalForce(bid, -1, fi.tolist(), x.tolist(), p.WORLD_FRAME,
+                                         physicsClientId=w.client)
+                    p.applyExternalTorque(bid, -1, ti.tolist(), p.WORLD_FRAME,
+                                          physicsClientId=w.client)
+                return None
+
+            fleet.external_force_hook = push
+            out = []
+            for _ in range(8):
+                fleet.step(np.array([[1.0, 0.0, 0.0], [0.0, -2.0, 1.0]]), 0.05)
+                out.append(fleet._read())
+            return np.array(out)
+
+    returned, applied = fly(True), fly(False)
+    pushed = returned[-1, :, 7:10] - fly_hover_velocity()
+    assert np.abs(pushed).max() > 0.1                         # the push mattered
+    np.testing.assert_allclose(returned, applied, rtol=0, atol=1e-9)
+
+
+def fly_hover_velocity() -> np.ndarray:
+    """Velocities after the same commands as above with no push."""
+    with World(physics_hz=240.0) as w:
+        fleet = QuadrotorFleet(w, [[0, 0, 2.0], [2.0, 0, 2.0]], agent_colors(2))
+        for _ in range(8):
+            fleet.step(np.array([[1.0, 0.0, 0.0], [0.0, -2.0, 1.0]]), 0.05)
+        return fleet.state()[1]
+
+
+def test_a_hook_wrench_of_the_wrong_shape_is_refused(world):
+    fleet = make_fleet(world, [[0, 0, 1.0], [1.0, 0, 1.0]])
+    fleet.external_force_hook = lambda f, i: (np.zeros((1, 3)), np.zeros((2, 3)))
+    with pytest.raises(ValueError, match="external_force_hook"):
+        fleet.step(np.zeros((2, 3)), 0.05)

@@ -187,7 +187,8 @@ class Mixer:
         torque_Nm = np.asarray(torque_Nm, dtype=float).reshape(-1, 3)
         base = np.asarray(collective_N, dtype=float).reshape(-1, 1) * self._per_collective
         exact = base + torque_Nm @ self._inverse_torque
-        if exact.min() >= lo and exact.max() <= hi:   # the common case: nothing saturates
+        fits = (exact.min(axis=1) >= lo) & (exact.max(axis=1) <= hi)
+        if fits.all():                                # the common case: nothing saturates
             return exact
         d_rp = torque_Nm[:, :2] @ self._per_roll_pitch                        # (n, 4)
         top = d_rp.max(axis=1, keepdims=True)
@@ -202,7 +203,9 @@ class Mixer:
         room = np.where(d_yaw > 0.0, hi - thrust, thrust - lo)
         fraction = np.minimum(1.0, room.min(axis=1, keepdims=True)
                               / np.maximum(np.abs(d_yaw).max(axis=1, keepdims=True), 1e-300))
-        return np.minimum(np.maximum(thrust + np.maximum(fraction, 0.0) * d_yaw, lo), hi)
+        saturated = np.minimum(np.maximum(thrust + np.maximum(fraction, 0.0) * d_yaw, lo), hi)
+        # Per drone: the priority path can differ from an exact allocation that fits.
+        return np.where(fits[:, None], exact, saturated)
 
 
 class GeometricController:

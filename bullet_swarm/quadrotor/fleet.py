@@ -221,14 +221,13 @@ class QuadrotorFleet:
             raise ValueError("accel_cmd_mps2 contains NaN or inf")
         n_steps = self.steps_for(duration_s)
         # The thrust vector and attitude set-points depend on the held command only.
-        force, desired = self.controller.setpoint(accel, self.yaw_sp_rad)
         if self._kernel is None:
+            force, desired = self.controller.setpoint(accel, self.yaw_sp_rad)
             setpoint = np.column_stack([force, desired.reshape(self.n, 9)])
             for _ in range(n_steps):
                 self._physics_step_per_rotor(setpoint)
             return
-        self._kernel.setpoint[:, :3] = force
-        self._kernel.setpoint[:, 3:] = desired.reshape(self.n, 9)
+        self._kernel.hold(accel, self.yaw_sp_rad)
         for _ in range(n_steps):
             self._physics_step()
 

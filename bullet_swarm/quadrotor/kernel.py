@@ -1,19 +1,24 @@
-"""The per-physics-step inner loop compiled into one CasADi function, and its numpy reference.
+"""The inner loop compiled into CasADi functions, and the numpy reference they must equal.
 
-Owns the work done for every drone at every physics step between reading its state and applying
-its wrench: attitude from the quaternion, body rates, the geometric controller's torque and
-collective (control.py), the mixer with its saturation priorities, rotor speed commands, the
-motor lag (rotors.py), and the resulting wrench about the centre of mass in the body frame.
+Owns the work done for every drone between reading its state and applying its wrench:
 
-Why compiled: at 240 Hz the numpy version costs ~0.2 ms per step for 8 drones, almost all of
-it the fixed overhead of ~60 small numpy calls, while the arithmetic is a few hundred flops per
-drone. The same chain written once per drone as a CasADi SX expression and mapped over the
-fleet is evaluated in a few microseconds through a function buffer bound to numpy arrays (no
-conversion; the pattern of mpc.py).
+* once per held command: the set-point (desired thrust vector and attitude R_d,
+  ``GeometricController.setpoint``);
+* at every physics step: attitude from the quaternion, body rates, the geometric controller's
+  torque and collective (control.py), the mixer with its saturation priorities, rotor speed
+  commands, the motor lag (rotors.py), and the resulting wrench about the centre of mass.
 
-:func:`reference_step` composes the numpy functions of control.py and rotors.py, the
-implementation the flight tests exercise; tests check that :class:`CompiledStep` returns the
-same numbers (1e-9 relative) for random states and commands, saturated ones included.
+Why compiled: at 240 Hz the numpy version costs ~0.25 ms per step for 8 drones, almost all of
+it the fixed overhead of ~60 small numpy calls, while the arithmetic is ~400 operations per
+drone. The same chain is written once per drone as a CasADi SX expression, compiled to machine
+code with the system C compiler (CasADi's JIT, ~0.2 s once per process and parameter set) and
+mapped over the fleet; it is evaluated through a function buffer bound to numpy arrays (no
+conversion; the pattern of mpc.py): ~5 µs for 8 drones. Without a working C compiler CasADi's
+SX virtual machine evaluates the same expressions (~4 µs per drone).
+
+:func:`reference_step` and ``GeometricController.setpoint`` are the numpy implementation that
+the flight tests exercise; tests check that :class:`CompiledStep` returns the same numbers
+(1e-9 relative) for random states and commands, saturated ones included.
 
 Array layouts, one row per drone (C order, so a (n, k) array is CasADi's (k, n)):
 
@@ -29,10 +34,16 @@ Array layouts, one row per drone (C order, so a (n, k) array is CasADi's (k, n))
 
 from __future__ import annotations
 
+import functools
+import math
+import tempfile
+import warnings
+
 import casadi as ca
 import numpy as np
 
-from bullet_swarm.quadrotor.control import GeometricController, quat_to_rotmat
+from bullet_swarm.quadrotor.control import ControllerGains, GeometricController, quat_to_rotmat
+from bullet_swarm.quadrotor.params import CrazyflieParams
 from bullet_swarm.quadrotor.rotors import MotorLag, body_torques_Nm, rotor_thrusts_N
 
 STATE_SIZE = 13
@@ -55,6 +66,32 @@ def reference_step(controller: GeometricController, motors: MotorLag, state: np.
     force = np.zeros((len(rpm), 3))
     force[:, 2] = rotor_thrusts_N(rpm, controller.params).sum(axis=1)
     return rpm.copy(), force, body_torques_Nm(rpm, controller.params)
+
+
+def _unit(v: ca.SX) -> ca.SX:
+    return v / ca.sqrt(ca.dot(v, v))
+
+
+def _drone_setpoint(controller: GeometricController) -> ca.Function:
+    """The set-point of one drone as an SX function (accel m/s², yaw rad) → set-point (12)."""
+    prm, gains = controller.params, controller.gains
+    accel = ca.SX.sym("accel", 3)
+    yaw = ca.SX.sym("yaw")
+    # control.desired_thrust_vector_N
+    fz = ca.fmax(prm.mass_kg * accel[2] + prm.weight_N,
+                 gains.min_vertical_thrust_fraction * prm.weight_N)
+    fx, fy = prm.mass_kg * accel[0], prm.mass_kg * accel[1]
+    horizontal = ca.sqrt(fx ** 2 + fy ** 2)
+    scale = ca.fmin(1.0, fz * math.tan(gains.tilt_max_rad) / ca.fmax(horizontal, 1e-300))
+    force = ca.vertcat(fx * scale, fy * scale, fz)
+    # control.desired_rotation
+    b3 = _unit(force)
+    b1 = _unit(ca.cross(ca.vertcat(-ca.sin(yaw), ca.cos(yaw), 0.0), b3))
+    b2 = ca.cross(b3, b1)
+    desired = ca.horzcat(b1, b2, b3)
+    return ca.Function("drone_setpoint", [accel, yaw],
+                       [ca.vertcat(force, ca.reshape(desired.T, 9, 1))],
+                       ["accel_mps2", "yaw_rad"], ["setpoint"])
 
 
 def _drone_step(controller: GeometricController, dt_s: float) -> ca.Function:
@@ -113,24 +150,62 @@ def _drone_step(controller: GeometricController, dt_s: float) -> ca.Function:
                        ["state", "setpoint", "rpm"], ["rpm_next", "force_N", "torque_Nm"])
 
 
+def _jit(function: ca.Function) -> ca.Function:
+    """``function`` compiled to machine code, or itself (SX virtual machine) if that fails."""
+    try:
+        return ca.Function(function.name(), function.sx_in(), function.call(function.sx_in()),
+                           function.name_in(), function.name_out(),
+                           {"jit": True, "compiler": "shell",
+                            "jit_options": {"flags": ["-O2"], "verbose": False,
+                                            "directory": tempfile.gettempdir()}})
+    except RuntimeError as err:   # no C compiler, or no writable temporary directory
+        warnings.warn(f"quadrotor inner loop not compiled ({str(err).splitlines()[0]}); "
+                      "using CasADi's SX virtual machine (slower)", RuntimeWarning,
+                      stacklevel=3)
+        return function
+
+
+@functools.lru_cache(maxsize=8)
+def drone_functions(params: CrazyflieParams, gains: ControllerGains, dt_s: float,
+                    jit: bool = True) -> tuple[ca.Function, ca.Function]:
+    """(set-point, step) functions of one drone, compiled once per process and argument set."""
+    controller = GeometricController(params, gains)
+    setpoint, step = _drone_setpoint(controller), _drone_step(controller, dt_s)
+    return (_jit(setpoint), _jit(step)) if jit else (setpoint, step)
+
+
+def _bind(function: ca.Function, inputs, outputs):
+    """A zero-copy evaluator of ``function`` reading ``inputs`` and writing ``outputs``."""
+    buffer, evaluate = function.buffer()
+    for i, array in enumerate(inputs):
+        buffer.set_arg(i, memoryview(array))
+    for i, array in enumerate(outputs):
+        buffer.set_res(i, memoryview(array))
+    return buffer, evaluate
+
+
 class CompiledStep:
-    """The inner-loop step for n drones, evaluated in place on numpy arrays.
+    """The inner loop for n drones, evaluated in place on numpy arrays.
 
     Parameters
     ----------
     controller : GeometricController
-        Its params, gains and mixer are baked into the function (they are frozen dataclasses).
+        Its params and gains are baked into the functions (they are frozen dataclasses).
     n : int
         Number of drones.
     dt_s : float
         Physics step, for the motor-lag factors.
+    initial_rpm : (n, 4) array
+        Rotor speeds at the start.
+    jit : bool
+        Compile to machine code (default); False evaluates with CasADi's SX virtual machine.
 
     Attributes
     ----------
     state : (n, 13) array
         Input, written by the caller before :meth:`__call__` (layout in the module docstring).
     setpoint : (n, 12) array
-        Input, written once per held command.
+        Input, written by :meth:`hold` once per held command.
     rpm : (n, 4) array
         Motor state: read, then overwritten with the new speeds by :meth:`__call__`.
     force_N, torque_Nm : (n, 3) arrays
@@ -138,22 +213,33 @@ class CompiledStep:
     """
 
     def __init__(self, controller: GeometricController, n: int, dt_s: float,
-                 initial_rpm: np.ndarray) -> None:
-        self.function = _drone_step(controller, dt_s).map(n)
+                 initial_rpm: np.ndarray, jit: bool = True) -> None:
+        setpoint_fn, step_fn = drone_functions(controller.params, controller.gains,
+                                               float(dt_s), jit)
         self.state = np.zeros((n, STATE_SIZE))
         self.setpoint = np.zeros((n, SETPOINT_SIZE))
         self.rpm = np.array(initial_rpm, dtype=float).reshape(n, 4)
         self._rpm_next = np.zeros((n, 4))
         self.force_N = np.zeros((n, 3))
         self.torque_Nm = np.zeros((n, 3))
-        self._buffer, self._evaluate = self.function.buffer()
-        for i, array in enumerate((self.state, self.setpoint, self.rpm)):
-            self._buffer.set_arg(i, memoryview(array))
-        for i, array in enumerate((self._rpm_next, self.force_N, self.torque_Nm)):
-            self._buffer.set_res(i, memoryview(array))
+        self._accel = np.zeros((n, 3))
+        self._yaw = np.zeros(n)
+        # The mapped functions are kept: the buffers refer to them.
+        self._functions = (setpoint_fn.map(n), step_fn.map(n))
+        self._buffers = (_bind(self._functions[0], (self._accel, self._yaw), (self.setpoint,)),
+                         _bind(self._functions[1], (self.state, self.setpoint, self.rpm),
+                               (self._rpm_next, self.force_N, self.torque_Nm)))
+        self._evaluate_setpoint = self._buffers[0][1]
+        self._evaluate_step = self._buffers[1][1]
+
+    def hold(self, accel_cmd_mps2: np.ndarray, yaw_sp_rad: np.ndarray) -> None:
+        """Set the set-point for accelerations (n, 3), world frame, and headings (n,)."""
+        self._accel[...] = accel_cmd_mps2
+        self._yaw[...] = yaw_sp_rad
+        self._evaluate_setpoint()
 
     def __call__(self) -> None:
         """Advance the motors one physics step and fill ``force_N`` and ``torque_Nm``."""
-        self._evaluate()
+        self._evaluate_step()
         # The outputs may not alias the inputs (CasADi interleaves reads and writes).
         self.rpm[...] = self._rpm_next
