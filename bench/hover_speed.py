@@ -2,10 +2,14 @@
 
 Physics and inner loop only (no MPC, no particles): n drones hold a zero acceleration
 command, stepped in 50 ms control periods as the swarm loop calls them. Prints a table of
-simulated seconds per wall-clock second. For scale, gym-pybullet-drones' README reports about
-16x real time for 1 drone and about 2x for 10 drones at 240 Hz (different machine).
+simulated seconds per wall-clock second and the CPU time per physics step (median over five
+blocks of control periods, so other work on a shared machine moves it less). ``--reference``
+adds rows for the tests' reference path (``QuadrotorFleet(per_rotor_reference=True)``: numpy
+inner loop, thrust applied at each rotor). For scale, gym-pybullet-drones' README
+reports about 16x real time for 1 drone and about 2x for 10 drones at 240 Hz (different
+machine).
 
-    /tmp/venv/bin/python bench/hover_speed.py [--sim-s 5] [--drones 1 8 32]
+    /tmp/venv/bin/python bench/hover_speed.py [--sim-s 5] [--drones 1 8 32] [--reference]
 """
 
 from __future__ import annotations
@@ -18,35 +22,56 @@ import numpy as np
 from bullet_swarm.quadrotor import QuadrotorFleet
 from bullet_swarm.world import World, agent_colors
 
+_BLOCKS = 5
 
-def real_time_factor(n_drones: int, sim_s: float = 5.0, physics_hz: float = 240.0,
-                     control_period_s: float = 0.05) -> float:
-    """Simulated seconds per wall-clock second for ``n_drones`` hovering for ``sim_s``."""
+
+def hover_timing(n_drones: int, sim_s: float = 5.0, physics_hz: float = 240.0,
+                 control_period_s: float = 0.05,
+                 per_rotor_reference: bool = False) -> tuple[float, float]:
+    """(real-time factor, median CPU seconds per physics step) for ``n_drones`` hovering."""
     side = int(np.ceil(np.sqrt(n_drones)))
     idx = np.arange(n_drones)
     positions = np.column_stack([0.5 * (idx % side), 0.5 * (idx // side), np.ones(n_drones)])
     with World(physics_hz=physics_hz) as world:
-        fleet = QuadrotorFleet(world, positions, agent_colors(n_drones))
+        fleet = QuadrotorFleet(world, positions, agent_colors(n_drones),
+                               per_rotor_reference=per_rotor_reference)
         command = np.zeros((n_drones, 3))
         fleet.step(command, control_period_s)               # warm-up
-        periods = int(round(sim_s / control_period_s))
+        periods = max(_BLOCKS, int(round(sim_s / control_period_s)) // _BLOCKS * _BLOCKS)
+        steps_per_block = periods // _BLOCKS * fleet.steps_for(control_period_s)
+        cpu_s = []
         start = time.perf_counter()
-        for _ in range(periods):
-            fleet.step(command, control_period_s)
+        for _ in range(_BLOCKS):
+            cpu0 = time.process_time()
+            for _ in range(periods // _BLOCKS):
+                fleet.step(command, control_period_s)
+            cpu_s.append((time.process_time() - cpu0) / steps_per_block)
         wall_s = time.perf_counter() - start
-    return periods * control_period_s / wall_s
+    return periods * control_period_s / wall_s, float(np.median(cpu_s))
+
+
+def real_time_factor(n_drones: int, sim_s: float = 5.0, physics_hz: float = 240.0,
+                     control_period_s: float = 0.05) -> float:
+    """Simulated seconds per wall-clock second for ``n_drones`` hovering for ``sim_s``."""
+    return hover_timing(n_drones, sim_s, physics_hz, control_period_s)[0]
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sim-s", type=float, default=5.0)
     parser.add_argument("--drones", type=int, nargs="+", default=[1, 8, 32])
+    parser.add_argument("--reference", action="store_true",
+                        help="also time the per-rotor numpy reference path")
     args = parser.parse_args()
-    print("| drones | real-time factor | wall time per physics step |")
-    print("|---:|---:|---:|")
+    print("| drones | path | real-time factor | CPU per physics step |")
+    print("|---:|---|---:|---:|")
+    paths = [("compiled, net wrench", False)]
+    if args.reference:
+        paths.append(("numpy, per rotor", True))
     for n in args.drones:
-        rtf = real_time_factor(n, args.sim_s)
-        print(f"| {n} | {rtf:.1f}x | {1e6 / (240.0 * rtf):.0f} µs |", flush=True)
+        for label, reference in paths:
+            rtf, cpu_s = hover_timing(n, args.sim_s, per_rotor_reference=reference)
+            print(f"| {n} | {label} | {rtf:.1f}x | {1e6 * cpu_s:.0f} µs |", flush=True)
 
 
 if __name__ == "__main__":

@@ -151,27 +151,34 @@ def _drone_step(controller: GeometricController, dt_s: float) -> ca.Function:
 
 
 def _jit(function: ca.Function) -> ca.Function:
-    """``function`` compiled to machine code, or itself (SX virtual machine) if that fails."""
-    try:
-        return ca.Function(function.name(), function.sx_in(), function.call(function.sx_in()),
-                           function.name_in(), function.name_out(),
-                           {"jit": True, "compiler": "shell",
-                            "jit_options": {"flags": ["-O2"], "verbose": False,
-                                            "directory": tempfile.gettempdir()}})
-    except RuntimeError as err:   # no C compiler, or no writable temporary directory
-        warnings.warn(f"quadrotor inner loop not compiled ({str(err).splitlines()[0]}); "
-                      "using CasADi's SX virtual machine (slower)", RuntimeWarning,
-                      stacklevel=3)
-        return function
+    """``function`` compiled to machine code by the system C compiler (RuntimeError if none)."""
+    # No FMA contraction: the same rounding as the SX virtual machine on every architecture.
+    return ca.Function(function.name(), function.sx_in(), function.call(function.sx_in()),
+                       function.name_in(), function.name_out(),
+                       {"jit": True, "compiler": "shell",
+                        "jit_options": {"flags": ["-O2", "-ffp-contract=off"], "verbose": False,
+                                        "directory": tempfile.gettempdir()}})
 
 
 @functools.lru_cache(maxsize=8)
 def drone_functions(params: CrazyflieParams, gains: ControllerGains, dt_s: float,
                     jit: bool = True) -> tuple[ca.Function, ca.Function]:
-    """(set-point, step) functions of one drone, compiled once per process and argument set."""
+    """(set-point, step) functions of one drone, built once per process and argument set.
+
+    With ``jit`` they are compiled; if that fails (no C compiler, no writable temporary
+    directory) a RuntimeWarning says so and CasADi's SX virtual machine evaluates them.
+    """
     controller = GeometricController(params, gains)
-    setpoint, step = _drone_setpoint(controller), _drone_step(controller, dt_s)
-    return (_jit(setpoint), _jit(step)) if jit else (setpoint, step)
+    functions = (_drone_setpoint(controller), _drone_step(controller, dt_s))
+    if not jit:
+        return functions
+    try:
+        return tuple(_jit(f) for f in functions)
+    except RuntimeError as err:
+        warnings.warn(f"quadrotor inner loop not compiled, using CasADi's SX virtual machine "
+                      f"(~4 µs more per drone and physics step): {err}", RuntimeWarning,
+                      stacklevel=2)
+        return functions
 
 
 def _bind(function: ca.Function, inputs, outputs):
