@@ -22,6 +22,7 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
+from . import compiled
 from .curves import TWO_PI
 
 # Coarse samples for the global search of the closest point. 64 samples on a unit-radius loop
@@ -119,7 +120,9 @@ def _horizon_function(curve, n_steps: int, n_agents: int) -> ca.Function:
         pos.append(p)
         vel.append(phi)
         p = p + phi * dt
-    one = ca.Function("horizon", [p0, direction, t, dt, v_r, k_f],
+    # Not JIT-compiled: the C compiler takes ~1 s on these ~4,000 operations per agent, as
+    # long as the SX virtual machine needs for ~5,000 ticks (0.26 vs 0.07 ms for 8 agents).
+    one = ca.Function("field_horizon", [p0, direction, t, dt, v_r, k_f],
                       [ca.horzcat(*pos), ca.horzcat(*vel), *here])
     # t, dt, v_r and k_f are shared by all agents (not repeated per column).
     return one.map("horizon_map", "serial", n_agents, [2, 3, 4, 5], [])
@@ -205,11 +208,8 @@ class _HorizonBuffers:
         self.args = [np.zeros((n, 3)), np.zeros(n), *(np.zeros(1) for _ in range(4))]
         self.results = [np.zeros((n, n_steps + 1, 3)), np.zeros((n, n_steps + 1, 3)),
                         np.zeros(n), np.zeros(n), np.zeros((n, 3)), np.zeros((n, 3))]
-        self.buffer, self.evaluate = function.buffer()
-        for i, a in enumerate(self.args):
-            self.buffer.set_arg(i, memoryview(a))
-        for i, r in enumerate(self.results):
-            self.buffer.set_res(i, memoryview(r))
+        self.function = function
+        self.buffer, self.evaluate = compiled.bind(function, self.args, self.results)
 
 
 @lru_cache(maxsize=16)

@@ -36,12 +36,11 @@ from __future__ import annotations
 
 import functools
 import math
-import tempfile
-import warnings
 
 import casadi as ca
 import numpy as np
 
+from bullet_swarm import compiled
 from bullet_swarm.quadrotor.control import ControllerGains, GeometricController, quat_to_rotmat
 from bullet_swarm.quadrotor.params import CrazyflieParams
 from bullet_swarm.quadrotor.rotors import MotorLag, body_torques_Nm, rotor_thrusts_N
@@ -150,16 +149,6 @@ def _drone_step(controller: GeometricController, dt_s: float) -> ca.Function:
                        ["state", "setpoint", "rpm"], ["rpm_next", "force_N", "torque_Nm"])
 
 
-def _jit(function: ca.Function) -> ca.Function:
-    """``function`` compiled to machine code by the system C compiler (RuntimeError if none)."""
-    # No FMA contraction: the same rounding as the SX virtual machine on every architecture.
-    return ca.Function(function.name(), function.sx_in(), function.call(function.sx_in()),
-                       function.name_in(), function.name_out(),
-                       {"jit": True, "compiler": "shell",
-                        "jit_options": {"flags": ["-O2", "-ffp-contract=off"], "verbose": False,
-                                        "directory": tempfile.gettempdir()}})
-
-
 @functools.lru_cache(maxsize=8)
 def drone_functions(params: CrazyflieParams, gains: ControllerGains, dt_s: float,
                     jit: bool = True) -> tuple[ca.Function, ca.Function]:
@@ -169,26 +158,8 @@ def drone_functions(params: CrazyflieParams, gains: ControllerGains, dt_s: float
     directory) a RuntimeWarning says so and CasADi's SX virtual machine evaluates them.
     """
     controller = GeometricController(params, gains)
-    functions = (_drone_setpoint(controller), _drone_step(controller, dt_s))
-    if not jit:
-        return functions
-    try:
-        return tuple(_jit(f) for f in functions)
-    except RuntimeError as err:
-        warnings.warn(f"quadrotor inner loop not compiled, using CasADi's SX virtual machine "
-                      f"(~4 µs more per drone and physics step): {err}", RuntimeWarning,
-                      stacklevel=2)
-        return functions
-
-
-def _bind(function: ca.Function, inputs, outputs):
-    """A zero-copy evaluator of ``function`` reading ``inputs`` and writing ``outputs``."""
-    buffer, evaluate = function.buffer()
-    for i, array in enumerate(inputs):
-        buffer.set_arg(i, memoryview(array))
-    for i, array in enumerate(outputs):
-        buffer.set_res(i, memoryview(array))
-    return buffer, evaluate
+    return tuple(compiled.jit(f, jit) for f in (_drone_setpoint(controller),
+                                                 _drone_step(controller, dt_s)))
 
 
 class CompiledStep:
@@ -233,8 +204,8 @@ class CompiledStep:
         self._yaw = np.zeros(n)
         # The mapped functions are kept: the buffers refer to them.
         self._functions = (setpoint_fn.map(n), step_fn.map(n))
-        self._buffers = (_bind(self._functions[0], (self._accel, self._yaw), (self.setpoint,)),
-                         _bind(self._functions[1], (self.state, self.setpoint, self.rpm),
+        self._buffers = (compiled.bind(self._functions[0], (self._accel, self._yaw), (self.setpoint,)),
+                         compiled.bind(self._functions[1], (self.state, self.setpoint, self.rpm),
                                (self._rpm_next, self.force_N, self.torque_Nm)))
         self._evaluate_setpoint = self._buffers[0][1]
         self._evaluate_step = self._buffers[1][1]
