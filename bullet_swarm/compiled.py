@@ -24,15 +24,18 @@ import casadi as ca
 _warned: set[str] = set()
 
 
-def jit(function: ca.Function, enabled: bool = True) -> ca.Function:
-    """``function`` (an SX Function) compiled to machine code, or itself if that fails."""
+def jit(function: ca.Function, enabled: bool = True, opt_level: int = 2) -> ca.Function:
+    """``function`` (an SX Function) compiled to machine code, or itself if that fails.
+
+    ``opt_level`` is the compiler's -O level: 2 for small functions called very often; 1
+    halves the compile time of large ones for ~10 % slower code."""
     if not enabled:
         return function
     try:
         return ca.Function(function.name(), function.sx_in(), function.call(function.sx_in()),
                            function.name_in(), function.name_out(),
                            {"jit": True, "compiler": "shell",
-                            "jit_options": {"flags": ["-O2", "-ffp-contract=off"],
+                            "jit_options": {"flags": [f"-O{opt_level}", "-ffp-contract=off"],
                                             "verbose": False,
                                             "directory": tempfile.gettempdir()}})
     except RuntimeError as err:

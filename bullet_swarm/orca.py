@@ -2,9 +2,11 @@
 
 This module owns the velocity-obstacle geometry of the method (ALGORITHM.md §3) and the
 constant-velocity prediction of the agents' positions over the horizon (§4, paper eq. 11).
-It is pure numpy: it knows nothing of PyBullet, of the MPC's solver or of the agents' models.
-Every function broadcasts over leading axes (neighbours, horizon steps), so one call builds all
-the ORCA rows of one agent.
+It knows nothing of PyBullet, of the MPC's solver or of the agents' models. The geometry is
+written twice, on purpose: :func:`orca_halfplanes` in numpy (broadcasting over leading axes:
+neighbours, horizon steps), the reference checked against RVO2, and :func:`halfplane_sx` on
+CasADi symbols for one pair, which the control loop compiles (avoidance.py); tests require the
+two to agree to rounding, degenerate cases included.
 
 A half-plane is returned as ``(normal, offset)``: the velocities ``v`` allowed to agent i are
 those with ``normal · v >= offset``. ``normal`` is a unit vector (pointing out of the velocity
@@ -28,6 +30,7 @@ from __future__ import annotations
 
 import operator
 
+import casadi as ca
 import numpy as np
 
 # Below this fraction of the magnitudes it is computed from, a vector's direction is rounding
@@ -160,6 +163,58 @@ def orca_halfplanes(p_i, v_i, r_i, p_j, v_j, r_j, tau_s, dt_s):
     u = np.where(on_circle[..., None], u_circle, u_leg)
     offsets = _dot(normals, v_i + 0.5 * u)
     return normals, offsets
+
+
+def halfplane_sx(p_i, v_i, p_j, v_j, r, tau_s, dt_s):
+    """:func:`orca_halfplanes` for one pair, on CasADi SX column vectors of length d (2 or 3).
+
+    ``r`` = r_i + r_j, ``tau_s`` and ``dt_s`` are scalars (SX or numbers). Returns the normal
+    (d × 1) and the offset, with the same branches and degenerate-case fallbacks as the numpy
+    version (every branch is evaluated and selected with ``if_else``, as ``np.where`` does).
+    """
+    d = p_i.shape[0]
+    axis0 = ca.DM.zeros(d)
+    axis0[0] = 1.0
+
+    def unit_or(a, norm, ok, fallback):
+        return ca.if_else(ok, a / ca.if_else(ok, norm, 1.0), fallback)
+
+    x = p_j - p_i
+    w0 = v_i - v_j
+    dist = ca.norm_2(x)
+    overlapping = dist <= r
+    x_hat = unit_or(x, dist, dist > 0.0, axis0)
+
+    horizon_s = ca.if_else(overlapping, dt_s, tau_s)
+    w = w0 - x / horizon_s
+    w_len = ca.norm_2(w)
+    wx = ca.dot(w, x)
+    on_circle = ca.logic_or(overlapping,
+                            ca.logic_and(wx < 0.0, wx * wx > r * r * w_len * w_len))
+    w_ok = w_len > _REL_EPS * ca.fmax(ca.norm_2(w0), dist / horizon_s)
+    n_circle = unit_or(w, w_len, w_ok, unit_or(-x, dist, dist > 0.0, axis0))
+    u_circle = (r / horizon_s - w_len) * n_circle
+
+    w_par = ca.dot(w0, x_hat)
+    w_perp = w0 - w_par * x_hat
+    h = ca.norm_2(w_perp)
+    if d == 2:
+        perpendicular = ca.vertcat(x_hat[1], -x_hat[0])
+    else:
+        cross_z = ca.vertcat(x_hat[1], -x_hat[0], 0.0)
+        cross_x = ca.vertcat(0.0, x_hat[2], -x_hat[1])
+        n_z, n_x = ca.norm_2(cross_z), ca.norm_2(cross_x)
+        perpendicular = unit_or(cross_z, n_z, n_z > 0.0,
+                                cross_x / ca.if_else(n_x > 0.0, n_x, 1.0))
+    e_perp = unit_or(w_perp, h, h > _REL_EPS * ca.norm_2(w0), perpendicular)
+    sin_a = ca.if_else(overlapping, 0.0, r / ca.if_else(dist > 0.0, dist, 1.0))
+    cos_a = ca.sqrt(ca.fmax(1.0 - sin_a * sin_a, 0.0))
+    n_leg = -sin_a * x_hat + cos_a * e_perp
+    u_leg = -ca.dot(w0, n_leg) * n_leg
+
+    normal = ca.if_else(on_circle, n_circle, n_leg)
+    u = ca.if_else(on_circle, u_circle, u_leg)
+    return normal, ca.dot(normal, v_i + 0.5 * u)
 
 
 def propagate_constant_velocity(p, v, n_steps, dt_s):

@@ -22,6 +22,8 @@ def test_swarm_rows_equal_per_agent_horizon_rows(method):
     rng = np.random.default_rng(0)
     p = rng.uniform([-1, -1, 0.5], [1, 1, 2.5], (6, 3))
     v = rng.normal(0, 0.2, (6, 3))
+    p[1] = p[0] + [0.05, 0.0, 0.3]    # overlapping as cylinders (0.05 m apart), not as spheres
+    p[3], v[3] = p[2], v[2]           # coincident, same velocity: the degenerate case
     params = AvoidanceParams(method, max_neighbours=4, neighbour_radius_m=1.2)
     nbrs = select_neighbours(p, params)
     normals, offsets = swarm_rows(p, v, nbrs, params, 10, 0.05)

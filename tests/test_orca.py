@@ -13,7 +13,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from bullet_swarm.orca import horizon_halfplanes, orca_halfplanes, propagate_constant_velocity
+import casadi as ca
+
+from bullet_swarm import compiled
+from bullet_swarm.orca import (halfplane_sx, horizon_halfplanes, orca_halfplanes,
+                               propagate_constant_velocity)
 
 REFERENCE = Path(__file__).parent / "data" / "orca_rvo2_reference.json"
 REF_TOL = 1e-4  # the reference is single precision
@@ -385,3 +389,45 @@ def test_stacked_agents_overlap_as_cylinders_but_not_as_spheres():
                                atol=1e-12)
     np.testing.assert_allclose(o3[:, 0], 0.2 - dist, atol=1e-12)
     assert np.all(o2[:, 0] > 0.0) and np.all(o3[:, 0] < 0.0)
+
+
+# ---------------------------------------------------------------- the symbolic (compiled) form
+
+
+def _symbolic(d, jit):
+    """halfplane_sx as a Function of one case, mapped over columns by CasADi."""
+    p_i, v_i, p_j, v_j = (ca.SX.sym(name, d) for name in ("p_i", "v_i", "p_j", "v_j"))
+    r, tau, dt = ca.SX.sym("r"), ca.SX.sym("tau"), ca.SX.sym("dt")
+    normal, offset = halfplane_sx(p_i, v_i, p_j, v_j, r, tau, dt)
+    return compiled.jit(ca.Function(f"test_orca_{d}d", [p_i, v_i, p_j, v_j, r, tau, dt],
+                                    [normal, offset]), jit)
+
+
+def _degenerate_cases(d):
+    rng = np.random.default_rng(8)
+    p = rng.normal(size=(40, 3))[:, :d]
+    zero = np.zeros((40, d))
+    w = rng.normal(size=(40, 3))[:, :d]
+    cases = [(p, zero, p, zero), (p, w, p, zero), (p, zero, p + 1e-300, zero),
+             (p, 1e-300 * np.ones((40, d)), p + 2.0, zero), (zero, 2.0 * p, p, zero),
+             (zero, zero, 0.1 * p, w), (zero, w, 0.5 * p, -w)]  # overlapping and near it
+    return [np.concatenate(a) for a in zip(*cases)]
+
+
+@pytest.mark.parametrize("jit", [False, True])
+@pytest.mark.parametrize("d", [2, 3])
+def test_symbolic_form_equals_numpy_form(d, jit):
+    """The compiled geometry (used by the control loop) gives the numpy reference's rows on the
+    RVO2 cases and on the degenerate ones (coincident, still, w0 along x, overlapping)."""
+    ref = _reference(f"cases_{d}d")
+    sets = [(ref["p_i"], ref["v_i"], ref["p_j"], ref["v_j"], ref["r_i"] + ref["r_j"],
+             ref["tau"], ref["dt"])]
+    p_i, v_i, p_j, v_j = _degenerate_cases(d)
+    k = len(p_i)
+    sets.append((p_i, v_i, p_j, v_j, np.full(k, 0.2), np.full(k, 0.5), np.full(k, 0.05)))
+    f = _symbolic(d, jit)
+    for p_i, v_i, p_j, v_j, r, tau, dt in sets:
+        want_n, want_o = orca_halfplanes(p_i, v_i, 0.5 * r, p_j, v_j, 0.5 * r, tau, dt)
+        got_n, got_o = f(p_i.T, v_i.T, p_j.T, v_j.T, r[None], tau[None], dt[None])
+        np.testing.assert_allclose(np.asarray(got_n).T, want_n, rtol=0.0, atol=1e-12)
+        np.testing.assert_allclose(np.asarray(got_o).ravel(), want_o, rtol=0.0, atol=1e-12)
