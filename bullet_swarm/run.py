@@ -79,6 +79,7 @@ def summary_table(summary: dict) -> str:
     rows = [
         ("simulated time", _fmt(summary.get("duration_s"), " s")),
         ("wall time", _fmt(summary.get("wall_time_s"), " s")),
+        ("  of which setup", _fmt(summary.get("setup_time_s"), " s")),
         ("real-time factor", _fmt(summary.get("real_time_factor"), "x")),
         ("min horizontal distance", _fmt(summary.get("min_horizontal_distance_m"), " m")),
         ("min 3D distance", _fmt(summary.get("min_distance_3d_m"), " m")),

@@ -151,6 +151,7 @@ def simulate(sc: Scenario, *, progress: bool = True,
                    mininterval=0.1 if sys.stderr.isatty() else 5.0)
     wall0 = time.perf_counter()
     watchers: list[Observer] = []
+    setup_s = None
     with World(physics_hz=sc.physics_hz) as world:
         colors = agent_colors(n)
         fleet = make_fleet(sc, world, colors)
@@ -197,6 +198,8 @@ def simulate(sc: Scenario, *, progress: bool = True,
                     for obs in watchers:
                         obs(info)
                 p, v = p_next, v_next
+                if tick == 0:  # bodies, observers and the functions compiled on first use
+                    setup_s = time.perf_counter() - wall0
                 if bar is not None:
                     bar.update(1)
         except KeyboardInterrupt:
@@ -217,5 +220,6 @@ def simulate(sc: Scenario, *, progress: bool = True,
     summary["collision_pairs"] = sorted({(int(i), int(j)) for _, i, j in contacts})
     wall = time.perf_counter() - wall0
     summary["wall_time_s"] = wall
+    summary["setup_time_s"] = setup_s
     summary["real_time_factor"] = summary["duration_s"] / wall if wall > 0 else None
     return SimResult(sc, arrays, summary, interrupted, wall, contacts)
