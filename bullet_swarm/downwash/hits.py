@@ -3,10 +3,9 @@
 Per update window (``update_period_steps`` physics steps), each particle's swept segment (old
 → new position) is tested:
 
-1. **cull** (numpy, in system.py): a particle is looked at only once a drone other than its
-   emitter could have come within its bounding radius r (a conservative wake-up time); then
-   the distance from the segment's end to the drone's centre, and :func:`near_sphere`, the
-   exact distance from the segment to the centre against r;
+1. **cull** (cull.py): a particle is looked at only once a drone other than its emitter could
+   have come within its bounding radius r (a conservative wake-up time); then the exact
+   distance from its swept segment to the drone's centre is compared with r;
 2. **ray tests** (:func:`cast`: PyBullet's ``rayTestBatch`` on the drones' real collision
    shapes), one ray per culled particle, in chunks: the batch limit, measured on pybullet
    3.2.6 (API 202010061), is 16383 rays (16385 raise, 16384 silently return 16383 results).
@@ -40,17 +39,6 @@ import pybullet as p
 #: Largest ``rayTestBatch`` PyBullet answers in full (see the module docstring).
 MAX_RAY_BATCH = 16383
 _RAY_CHUNK = 8192
-
-
-def near_sphere(start_m: np.ndarray, end_m: np.ndarray, centres_m: np.ndarray,
-                radius_m: float) -> np.ndarray:
-    """Whether each segment start → end passes within ``radius_m`` of its centre; all (3, k)."""
-    seg = end_m - start_m
-    w = centres_m - start_m
-    t = np.minimum(np.maximum((w * seg).sum(axis=0)
-                              / np.maximum((seg * seg).sum(axis=0), 1e-300), 0.0), 1.0)
-    gap = w - t * seg
-    return (gap * gap).sum(axis=0) <= radius_m * radius_m
 
 
 def _ray_batch(start_m: np.ndarray, end_m: np.ndarray, client: int,

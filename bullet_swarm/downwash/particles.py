@@ -44,24 +44,33 @@ import numpy as np
 
 from bullet_swarm.downwash.params import DownwashParams
 
-# Row of each field in the state array.
-OX, OY, OZ = 0, 1, 2            # emission point (m)
-DX, DY, DZ = 3, 4, 5            # unit direction
-BIRTH_T = 6                     # emission time (s, simulation clock)
-U0 = 7                          # emission speed u0 (m/s)
-CORE = 8                        # core length s_c (m)
-Q = 9                           # 2·u0·s_c (m²/s)
-CORE2 = 10                      # s_c² (m²)
-CORE_T = 11                     # s_c / u0 (s)
-DEATH_T = 12                    # time of expiry or of reaching z = 0, whichever first (s)
-FATE = 13                       # how it ends: EXPIRES, GROUNDS, or ABSORBED once it has hit
-MOMENTUM = 14                   # |p| (N·s)
-EMITTER = 15                    # index of the emitting drone
-BIRTH_STEP = 16                 # physics step of emission
-CHECK_T = 17                    # earliest time it can come near a drone (s): see system.py
-N_FIELDS = 18
+# Row of each field in the state array. Rows 0-8 are the line features the cull multiplies by
+# one matrix per window (cull.py; ONE, a row of ones, makes the product add a constant per
+# drone); 0-16 are what it reads. The per-rotor constants ONE-EMITTER are contiguous, so that
+# emission writes them in one assignment, and so are the three rows an absorption rewrites.
+OX, OY, OZ = 0, 1, 2            # emission point o (m)
+DX, DY, DZ = 3, 4, 5            # unit direction d
+OD = 6                          # o·d (m)
+OO = 7                          # |o|² (m²)
+ONE = 8                         # 1
+U0 = 9                          # emission speed u0 (m/s)
+CORE = 10                       # core length s_c (m)
+Q = 11                          # 2·u0·s_c (m²/s)
+CORE2 = 12                      # s_c² (m²)
+CORE_T = 13                     # s_c / u0 (s)
+EMITTER = 14                    # index of the emitting drone
+BIRTH_T = 15                    # emission time (s, simulation clock)
+DEATH_T = 16                    # time of expiry or of reaching z = 0, whichever first (s)
+CHECK_T = 17                    # earliest time it can come near a drone (s): see cull.py
+FATE = 18                       # how it ends: EXPIRES, GROUNDS, or ABSORBED once it has hit
+MOMENTUM = 19                   # |p| (N·s)
+BIRTH_STEP = 20                 # physics step of emission
+N_FIELDS = 21
 
 EXPIRES, GROUNDS, ABSORBED = 0.0, 1.0, 2.0
+
+#: Body-frame z of a disc offset (0) and of an un-normalised direction (−1), for emit().
+_DISC_AND_AXIS_Z = np.array([[0.0], [-1.0]])
 
 
 def distance_at(age_s: np.ndarray, speed0: np.ndarray, core: np.ndarray, q: np.ndarray,
@@ -203,7 +212,6 @@ def emit(rotor_hubs_m: np.ndarray, body_rot: np.ndarray, rotor_thrust_N: np.ndar
     per-call cost, not the arithmetic, is what the emission costs.
     """
     k, per = len(rotor_thrust_N), per_rotor
-    m = k * per
     rho = params.air_density_kgpm3
     # per rotor: emission speed (momentum theory), core length (the drone's jet)
     speed0 = params.emit_speed_factor * np.sqrt(
@@ -219,32 +227,31 @@ def emit(rotor_hubs_m: np.ndarray, body_rot: np.ndarray, rotor_thrust_N: np.ndar
     angle = (2.0 * math.pi) * u[2:]
     # body frame, per rotor: offsets on the disc (first ``per`` columns) and un-normalised
     # directions (last ``per``); one batched product with the rotor's drone attitude
-    body = np.empty((k, 3, 2 * per))
-    body[:, 0, :per], body[:, 0, per:] = radius * np.cos(angle)
-    body[:, 1, :per], body[:, 1, per:] = radius * np.sin(angle)
-    body[:, 2, :per] = 0.0
-    body[:, 2, per:] = -1.0
-    world = body_rot @ body                                      # (k, 3, 2·per)
+    body = np.empty((k, 3, 2, per))
+    body[:, 0] = (radius * np.cos(angle)).transpose(1, 0, 2)
+    body[:, 1] = (radius * np.sin(angle)).transpose(1, 0, 2)
+    body[:, 2] = _DISC_AND_AXIS_Z
+    world = (body_rot @ body.reshape(k, 3, 2 * per)).reshape(k, 3, 2, per)
     inv_cos = np.sqrt(1.0 + radius[1] * radius[1])               # (k, per) = 1/cos θ
 
-    new = np.empty((N_FIELDS, m))
-    grid = new.reshape(N_FIELDS, k, per)                         # a view: rows per rotor
-    grid[OX:OZ + 1] = (world[:, :, :per] + rotor_hubs_m[:, :, None]).transpose(1, 0, 2)
-    grid[DX:DZ + 1] = (world[:, :, per:] / inv_cos[:, None, :]).transpose(1, 0, 2)
-    grid[U0] = speed0[:, None]
-    grid[CORE] = core[:, None]
-    grid[Q] = (2.0 * speed0 * core)[:, None]
-    grid[CORE2] = (core * core)[:, None]
-    grid[CORE_T] = (core / speed0)[:, None]
-    grid[MOMENTUM] = (rotor_thrust_N * (1.0 / params.emission_rate_hz))[:, None] * inv_cos
-    grid[EMITTER] = np.asarray(drone_index, dtype=float)[:, None]
+    new = np.empty((N_FIELDS, k, per))                           # columns rotor-major
+    new[OX:OZ + 1] = (world[:, :, 0] + rotor_hubs_m[:, :, None]).transpose(1, 0, 2)
+    new[DX:DZ + 1] = (world[:, :, 1] / inv_cos[:, None, :]).transpose(1, 0, 2)
+    per_rotor_rows = new[ONE:EMITTER + 1]
+    per_rotor_rows[:, :, 0] = (np.ones(k), speed0, core, 2.0 * speed0 * core, core * core,
+                               core / speed0, drone_index)
+    per_rotor_rows[:, :, 1:] = per_rotor_rows[:, :, :1]
+    new[MOMENTUM] = (rotor_thrust_N * (1.0 / params.emission_rate_hz))[:, None] * inv_cos
+    new = new.reshape(N_FIELDS, k * per)
+    origin, direction = new[OX:OZ + 1], new[DX:DZ + 1]
+    new[OD] = (origin * direction).sum(axis=0)
+    new[OO] = (origin * origin).sum(axis=0)
     # where the straight path meets the ground plane (never, if it does not go down), and when
     s_ground = np.maximum(new[OZ], 0.0) / np.maximum(-new[DZ], 1e-9)
     t_ground = time_to_travel(s_ground, new[U0], new[CORE], new[Q])
-    grounds = t_ground < params.lifetime_s
     new[BIRTH_T] = birth_time_s
     new[DEATH_T] = birth_time_s + np.minimum(t_ground, params.lifetime_s)
-    new[FATE] = grounds * (GROUNDS - EXPIRES) + EXPIRES
-    new[BIRTH_STEP] = birth_step
     new[CHECK_T] = birth_time_s
+    new[FATE] = np.where(t_ground < params.lifetime_s, GROUNDS, EXPIRES)
+    new[BIRTH_STEP] = birth_step
     return new

@@ -1,9 +1,9 @@
 """ParticleSystem: the downwash of a QuadrotorFleet as air particles, run in the physics loop.
 
-Composes the particle state (particles.py) and the hit tests (hits.py) into the fleet's
-``external_force_hook`` (called before each ``stepSimulation``; PyBullet clears external forces
-after each step, so the loads are applied again every step), and keeps the books the log and
-the renderer read.
+Composes the particle state (particles.py), the cull (cull.py) and the hit tests (hits.py) into
+the fleet's ``external_force_hook`` (called before each ``stepSimulation``; PyBullet clears
+external forces after each step, so the loads are applied again every step), and keeps the
+books the log and the renderer read.
 
 Time is cut into windows of ``update_period_steps`` physics steps, aligned on the fleet's step
 index. At the first step of a window [t, t + W]:
@@ -11,17 +11,17 @@ index. At the first step of a window [t, t + W]:
 1. every ``emission_period_steps``: drop the dead particles and emit the period's particles
    from every rotor with its current thrust and pose (``rate·period`` per rotor, a fractional
    credit carried over), with birth times spread over the period;
-2. cull: only particles whose wake-up time has come are looked at (see :meth:`_cull`); of
-   those, the pairs (particle, drone) whose swept segment over the window may pass within the
-   drone's bounding sphere are tested exactly, then ray-tested against the drones' collision
-   shapes (hits.py);
+2. cull: only particles whose wake-up time has come are looked at; each gets its next one, and
+   those whose swept segment over the window may pass within a drone's bounding sphere are
+   ray-tested against the drones' collision shapes (cull.py, hits.py);
 3. hits: each struck particle is absorbed; the impulses on each drone become a force at its
    centre of mass and a torque, constant over the window, applied at every step of it.
 
 Positions are analytic in time (particles.py), so particles nobody looks at cost nothing but
-one comparison per window. numpy's per-call overhead (µs, more when PyBullet has just run)
-dominates the cost, so the code favours few calls on whole arrays, and plain Python for the
-per-drone bookkeeping.
+one comparison per window. The drones' poses and velocities are the fleet's ``step_state``
+(read at the start of the physics step) unless another hook runs before this one. numpy's
+per-call overhead dominates the cost, so the code favours few calls on whole arrays, and plain
+Python for the per-drone bookkeeping.
 """
 
 from __future__ import annotations
@@ -33,7 +33,7 @@ from typing import Callable, Optional
 import numpy as np
 import pybullet as p
 
-from bullet_swarm.downwash import hits
+from bullet_swarm.downwash import cull, hits
 from bullet_swarm.downwash.params import DownwashParams
 from bullet_swarm.downwash.particles import (ABSORBED, BIRTH_T, CHECK_T, CORE, CORE2, CORE_T,
                                              DEATH_T, DX, DZ, EMITTER, FATE, MOMENTUM, OX, OZ, Q,
@@ -41,6 +41,9 @@ from bullet_swarm.downwash.particles import (ABSORBED, BIRTH_T, CHECK_T, CORE, C
 from bullet_swarm.quadrotor.control import quat_to_rotmat
 
 _REASONS = ("expired", "ground", "hit", "obstacle", "capped")
+#: DEATH_T, CHECK_T, FATE of an absorbed particle: dead now, never looked at again.
+_ABSORBED_ROWS = np.array([[-np.inf], [np.inf], [ABSORBED]])
+assert (DEATH_T, CHECK_T, FATE) == (DEATH_T, DEATH_T + 1, DEATH_T + 2)
 
 
 class ParticleSystem:
@@ -83,18 +86,24 @@ class ParticleSystem:
         self.dt_s = 1.0 / world.physics_hz
         self._client = world.client
         self._body_ids = list(fleet.body_ids)
-        self._uid_to_drone = np.full(max(self._body_ids) + 1, -1, dtype=np.int64)
+        # drone index of a body uid, −1 for any other body (the last entry, for larger uids)
+        self._uid_to_drone = np.full(max(self._body_ids) + 2, -1, dtype=np.int64)
         self._uid_to_drone[self._body_ids] = np.arange(fleet.n)
         self._body_uid = np.asarray(self._body_ids, dtype=np.int64)
         self._rotor_body = fleet.params.rotor_positions_m          # (4, 3) body frame
         self._prop_radius_m = fleet.params.prop_radius_m
         self._credit = 0.0
         self._speed_bound = params.max_drone_speed_mps
-        self._prev_pos: Optional[list] = None
+        self._prev_pos: Optional[np.ndarray] = None
         self._prev_step: Optional[int] = None
         self._window_end = -1                  # step index at which the current window ends
         self._emit_end = -1
         self._loads: list[tuple[int, list, list]] = []   # (drone, force, torque) this window
+        # The fleet's state read at the start of the physics step (fleet.step_state) is the
+        # bodies' current state when this hook runs first; a hook before it may move bodies
+        # (tests pin sensor drones), and then the state is read from PyBullet again.
+        self._own_reads = True
+        self._twist: Optional[tuple[np.ndarray, np.ndarray]] = None  # (vel, omega) (n, 3)
         n = fleet.n
         self._tick_impulse = np.zeros((n, 3))
         self._tick_hits = np.zeros(n, dtype=np.int64)
@@ -113,11 +122,12 @@ class ParticleSystem:
         if self._installed:
             raise RuntimeError("ParticleSystem.install() called twice")
         previous: Optional[Callable] = self.fleet.external_force_hook
+        self._own_reads = previous is not None or not hasattr(self.fleet, "step_state")
 
-        def hook(fleet, step_index: int) -> None:
-            if previous is not None:
-                previous(fleet, step_index)
+        def hook(fleet, step_index: int):
+            wrench = previous(fleet, step_index) if previous is not None else None
             self.update(step_index)
+            return wrench                  # the previous hook's, if any (the fleet adds it)
 
         self.fleet.external_force_hook = hook
         self._installed = True
@@ -161,12 +171,21 @@ class ParticleSystem:
         if step_index >= self._window_end:
             self._start_window(step_index)
         elif self._loads:
-            cid, world_frame = self._client, p.WORLD_FRAME
-            for j, force, torque in self._loads:
-                body = self._body_ids[j]
-                com = p.getBasePositionAndOrientation(body, physicsClientId=cid)[0]
-                p.applyExternalForce(body, -1, force, com, world_frame, physicsClientId=cid)
-                p.applyExternalTorque(body, -1, torque, world_frame, physicsClientId=cid)
+            # the force at the centre of mass where it is now (PyBullet takes a WORLD_FRAME
+            # force's moment about the base's current position: it must be that exactly)
+            cid, world_frame, bodies = self._client, p.WORLD_FRAME, self._body_ids
+            apply_force, apply_torque = p.applyExternalForce, p.applyExternalTorque
+            if self._own_reads:
+                get_pose = p.getBasePositionAndOrientation
+                for j, force, torque in self._loads:
+                    body = bodies[j]
+                    apply_force(body, -1, force, get_pose(body, cid)[0], world_frame, cid)
+                    apply_torque(body, -1, torque, world_frame, cid)
+            else:
+                com = self.fleet.step_state.raw[:, :3]
+                for j, force, torque in self._loads:
+                    apply_force(bodies[j], -1, force, com[j].tolist(), world_frame, cid)
+                    apply_torque(bodies[j], -1, torque, world_frame, cid)
         self.profile["update_s"] += time.process_time() - t0
         self.profile["steps"] += 1
 
@@ -177,11 +196,8 @@ class ParticleSystem:
         self._window_end = step_index + steps
         t_start = step_index * dt
         t_end = t_start + steps * dt
-        cid = self._client
-        poses = [p.getBasePositionAndOrientation(b, physicsClientId=cid) for b in self._body_ids]
-        pos_list = [pose[0] for pose in poses]
-        self._guard_speed_bound(pos_list, step_index, t_start)
-        pos = np.array(pos_list)
+        pos, quats = self._poses()
+        self._guard_speed_bound(pos, step_index, t_start)
         if step_index >= self._emit_end:
             every = params.emission_period_steps
             emit_steps = every - step_index % every
@@ -190,7 +206,7 @@ class ParticleSystem:
             expired, grounded = parts.compact()
             self.removed["expired"] += expired
             self.removed["ground"] += grounded
-            self._emit(pos, [pose[1] for pose in poses], step_index, t_start, emit_steps * dt)
+            self._emit(pos, quats, step_index, t_start, emit_steps * dt)
         parts.time_s = t_end
         self.profile["windows"] += 1
 
@@ -198,7 +214,7 @@ class ParticleSystem:
         culled = self._cull(pos, t_start, t_end)
         if culled is None:
             return
-        impulse, count = self._hit(parts.data[:, : parts.n], pos, t_start, t_end, *culled)
+        impulse, count = self._hit(parts.data, pos, t_start, t_end, *culled)
         hit = np.flatnonzero(count)
         if len(hit) == 0:
             return
@@ -208,14 +224,25 @@ class ParticleSystem:
         self._total_hits += count
         self._hit_steps[hit] += steps
 
-    def _guard_speed_bound(self, pos: list, step_index: int, t_start: float) -> None:
+    def _poses(self) -> tuple[np.ndarray, np.ndarray]:
+        """Centres of mass (n, 3) and attitudes (n, 4) now; the velocities for the impulses
+        are taken at the same moment (:meth:`_twists`)."""
+        if not self._own_reads:
+            raw = self.fleet.step_state.raw
+            self._twist = (raw[:, 7:10], raw[:, 10:13])
+            return raw[:, 0:3], raw[:, 3:7]
+        cid = self._client
+        poses = [p.getBasePositionAndOrientation(b, cid) for b in self._body_ids]
+        self._twist = None
+        return np.array([pose[0] for pose in poses]), np.array([pose[1] for pose in poses])
+
+    def _guard_speed_bound(self, pos: np.ndarray, step_index: int, t_start: float) -> None:
         """Keep the schedule's drone-speed bound v above the drones' measured speed (an upper
         estimate: √3 × the largest coordinate change per second since the last window). When a
         drone exceeds v/1.5, v is raised to twice its speed and every particle is looked at
         again now; v returns towards ``max_drone_speed_mps`` as the drones slow."""
         if self._prev_pos is not None and step_index > self._prev_step:
-            largest = max(abs(a - b) for new, old in zip(pos, self._prev_pos)
-                          for a, b in zip(new, old))
+            largest = float(np.abs(pos - self._prev_pos).max())
             fastest = math.sqrt(3.0) * largest / ((step_index - self._prev_step) * self.dt_s)
             if 1.5 * fastest > self._speed_bound:
                 self.particles.field(CHECK_T)[:] = t_start
@@ -225,7 +252,7 @@ class ParticleSystem:
                                         min(self._speed_bound, 2.0 * fastest))
         self._prev_pos, self._prev_step = pos, step_index
 
-    def _emit(self, pos: np.ndarray, quats: list, step_index: int, t_start: float,
+    def _emit(self, pos: np.ndarray, quats: np.ndarray, step_index: int, t_start: float,
               period_s: float) -> None:
         self._credit += self.params.emission_rate_hz * period_s
         per_rotor = int(self._credit)
@@ -236,7 +263,7 @@ class ParticleSystem:
         drone, rotor = np.nonzero(thrust > 0.0)
         if len(drone) == 0:
             return
-        rot = quat_to_rotmat(np.array(quats))[drone]
+        rot = quat_to_rotmat(quats)[drone]
         hubs = pos[drone] + (rot @ self._rotor_body[rotor][:, :, None])[:, :, 0]
         # random emission times over the period: a continuous stream, not sheets
         birth = t_start + period_s * self.rng.random(len(drone) * per_rotor)
@@ -246,69 +273,55 @@ class ParticleSystem:
         self.emitted += new.shape[1]
 
     def _cull(self, pos: np.ndarray, t_start: float, t_end: float):
-        """Candidates for hits in the window [t_start, t_end]; reschedules the particles
-        looked at. Returns (pairs, due, cols, s_end): ``pairs`` = (row in ``due``, drone) whose
-        segment may come within the cull radius r of the drone (emitter excluded), sorted by
-        row; ``due`` the particles looked at, ``cols`` their data, ``s_end`` their distance
-        travelled at t_end — or None when there is no pair.
+        """Particles to ray-test in the window [t_start, t_end] (cull.py); reschedules those
+        looked at. Returns (rows, cols, s_start, s_end) — ``rows`` the stored particles whose
+        segment over the window may come within the cull radius r of a drone other than
+        their emitter, ``cols`` their data, ``s_start``/``s_end`` their distances travelled at
+        the window's start and end — or None when there is none.
 
-        Only particles whose wake-up time has come are looked at. For those: the distance D to
-        every other drone at the window's end; pairs with D ≤ r + the segment's length go on
-        to the exact tests; the next wake-up is at t_end + (D_min − r − v·W)/(u + v): until
-        then no drone (at most v fast, the speed bound) can come within r of the particle,
-        whose speed u only falls. A particle that will be dead by then is never woken again.
+        Only particles whose wake-up time has come are looked at; each sleeps for
+        :func:`cull.look`'s delay (for ever, if it will be dead by then).
         """
         parts, r = self.particles, self.params.cull_radius_m
         d = parts.data[:, : parts.n]
         due = np.flatnonzero(d[CHECK_T] <= t_end)
         if len(due) == 0:
             return None
-        cols = d[:, due]
+        cols = d[: DEATH_T + 1, due]
         s_end = distance_at(t_end - cols[BIRTH_T], cols[U0], cols[CORE], cols[Q], cols[CORE2],
                             cols[CORE_T])
-        x_end = cols[OX:OZ + 1] + s_end * cols[DX:DZ + 1]                 # (3, k)
-        # squared distances to every drone, (k, n), by |x|² − 2 x·c + |c|² (a matrix product)
-        dist2 = ((x_end * x_end).sum(axis=0)[:, None] - 2.0 * (x_end.T @ pos.T)
-                 + (pos * pos).sum(axis=1))
-        dist2[np.arange(len(due)), cols[EMITTER].astype(np.int64)] = np.inf
         v, window = self._speed_bound, t_end - t_start
-        gap = np.sqrt(np.maximum(dist2.min(axis=1), 0.0)) - (r + v * window)
-        wake = t_end + np.maximum(gap, 0.0) / (speed_at(s_end, cols[U0], cols[CORE]) + v)
+        seen = cull.look(cols[: cull.N_LINE_ROWS], cull.drone_matrix(pos),
+                         cols[EMITTER].astype(np.int64), s_end,
+                         speed_at(s_end, cols[U0], cols[CORE]), r + window * cols[U0], v,
+                         r + v * window)
+        wake = t_end + np.maximum(seen.delay_s, 0.0)
         d[CHECK_T, due] = np.where(wake < cols[DEATH_T], wake, np.inf)
-        # a live particle's segment lies within its length of its end point: at most W times
-        # its speed at the window's start (its speed only falls), where s ≥ s_end − u0·W
-        u0, core = cols[U0], cols[CORE]
-        reach = r + window * u0 * np.minimum(1.0, core / np.maximum(s_end - window * u0, 1e-9))
-        pk, dj = np.nonzero((dist2 <= (reach * reach)[:, None])
-                            & (cols[DEATH_T] > t_start)[:, None])
-        if len(pk) == 0:
+        cand = seen.candidates
+        if len(cand) == 0:
             return None
-        return (pk, dj), due, cols, s_end
+        cand = cand[cols[DEATH_T, cand] > t_start]     # (a reset schedule wakes the dead too)
+        sub = cols[:, cand]
+        s_start = distance_at(t_start - sub[BIRTH_T], sub[U0], sub[CORE], sub[Q], sub[CORE2],
+                              sub[CORE_T])
+        near = cull.window_near(seen.along[:, cand], seen.perp2[:, cand], s_start,
+                                s_end[cand], r)
+        if len(near) == 0:
+            return None
+        return due[cand[near]], sub[:, near], s_start[near], s_end[cand[near]]
 
-    def _hit(self, d: np.ndarray, pos: np.ndarray, t_start: float, t_end: float, pairs,
-             due: np.ndarray, cols: np.ndarray,
+    def _hit(self, d: np.ndarray, pos: np.ndarray, t_start: float, t_end: float,
+             ray: np.ndarray, cols: np.ndarray, s_start: np.ndarray,
              s_end: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Bounding-sphere test, ray tests and impulses for the culled pairs (see
+        """Ray tests and impulses for the culled particles (stored at ``ray``, see
         :meth:`_cull`); applies this window's loads for its first step and keeps them for the
         others. Returns the window's impulse (n, 3) and hits (n,) per drone. Vectors are
         (3, k) rows."""
         n = self.fleet.n
         none = (np.zeros((n, 3)), np.zeros(n, dtype=np.int64))
-        pk, dj = pairs
-        cols, s_end = cols[:, pk], s_end[pk]
-        s_start = distance_at(t_start - cols[BIRTH_T], cols[U0], cols[CORE], cols[Q],
-                              cols[CORE2], cols[CORE_T])
         direction, origin = cols[DX:DZ + 1], cols[OX:OZ + 1]
         a = origin + s_start * direction
         b = origin + s_end * direction
-        near = np.flatnonzero(hits.near_sphere(a, b, pos[dj].T, self.params.cull_radius_m))
-        if len(near) == 0:
-            return none
-        pi = due[pk]
-        # one ray per particle (pi is sorted: keep the first pair of each particle)
-        near = near[np.concatenate(([True], np.diff(pi[near]) != 0))]
-        cols, a, b, s_end = cols[:, near], a[:, near], b[:, near], s_end[near]
-        ray = pi[near]
         t_ray = time.process_time()
         emitter = cols[EMITTER].astype(np.int64)
         uid, hit_pos = hits.cast(a, b, self._body_uid[emitter], pos[emitter].T,
@@ -319,12 +332,9 @@ class ParticleSystem:
         if len(struck) == 0:
             return none
         # absorbed by whatever it strikes first: dead from now on, never looked at again
-        d[DEATH_T, ray[struck]] = -np.inf
-        d[CHECK_T, ray[struck]] = np.inf
-        d[FATE, ray[struck]] = ABSORBED
+        d[DEATH_T:FATE + 1, ray[struck]] = _ABSORBED_ROWS
         uid = uid[struck]
-        drone = self._uid_to_drone[np.minimum(uid, len(self._uid_to_drone) - 1)]
-        drone[uid >= len(self._uid_to_drone)] = -1
+        drone = self._uid_to_drone.take(uid, mode="clip")
         on = np.flatnonzero(drone >= 0)
         on_ground = int(np.count_nonzero(uid == self.world.ground_id))
         self.removed["hit"] += len(on)
@@ -335,22 +345,26 @@ class ParticleSystem:
         keep = struck[on]
         j, x, sub = drone[on], hit_pos[:, keep], cols[:, keep]
         direction = sub[DX:DZ + 1]
+        momentum = d[MOMENTUM, ray[keep]]
         # the distance travelled at the hit point gives the particle's speed and mass there
         s_hit = s_end[keep] - ((b[:, keep] - x) * direction).sum(axis=0)
-        mass = sub[MOMENTUM] / speed_at(s_hit, sub[U0], sub[CORE])
+        mass = momentum / speed_at(s_hit, sub[U0], sub[CORE])
         vel, omega = self._twists(j)
         lever = x - pos[j].T
-        impulse = hits.absorbed_impulse_Ns(sub[MOMENTUM], direction, mass, lever, vel, omega)
+        impulse = hits.absorbed_impulse_Ns(momentum, direction, mass, lever, vel, omega)
         window_impulse, moment, count = hits.per_drone(j, impulse, lever, n)
         self._loads = hits.apply_loads(self._body_ids, window_impulse, moment, count, pos,
                                        t_end - t_start, self._client)
         return window_impulse, count
 
     def _twists(self, drones: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Linear and angular velocities (3, k) of the drones hit, one column per hit (one
-        PyBullet call per drone)."""
+        """Linear and angular velocities (3, k) of the drones hit, one column per hit (from
+        the fleet's step state, or one PyBullet call per drone)."""
+        if self._twist is not None:
+            vel, omega = self._twist
+            return vel[drones].T, omega[drones].T
         cid = self._client
         index = drones.tolist()
-        twist = {j: p.getBaseVelocity(self._body_ids[j], physicsClientId=cid) for j in set(index)}
+        twist = {j: p.getBaseVelocity(self._body_ids[j], cid) for j in set(index)}
         return (np.array([twist[j][0] for j in index]).T,
                 np.array([twist[j][1] for j in index]).T)
