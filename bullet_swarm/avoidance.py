@@ -114,8 +114,9 @@ class _PairRows:
 
 @lru_cache(maxsize=4)
 def _pair_function(dims: int, n_steps: int) -> ca.Function:
-    """One pair's rows over the horizon, compiled once per process (~0.5 s): 0.17 ms per tick
-    for 8 agents, 7 slots and N = 10, against 0.66 ms for the same rows in numpy."""
+    """One pair's rows over the horizon, compiled (~0.5 s on the first run, then cached on
+    disk): 0.17 ms per tick for 8 agents, 7 slots and N = 10, against 0.66 ms for the same
+    rows in numpy."""
     p_i, v_i, p_j, v_j = (ca.SX.sym(name, 3) for name in ("p_i", "v_i", "p_j", "v_j"))
     r, tau, dt = ca.SX.sym("r"), ca.SX.sym("tau"), ca.SX.sym("dt")
     normals, offsets = [], []

@@ -1,13 +1,17 @@
-"""Fast evaluation of CasADi functions: JIT compilation with a fallback, zero-copy buffers.
+"""Fast evaluation of CasADi functions: compiled C with an on-disk cache, zero-copy buffers.
 
-This module owns how the hot paths (field reference, ORCA rows, quadrotor inner loop) turn
-their CasADi SX expressions into something cheap to call from the control loop:
+This module owns how the hot paths (ORCA rows, quadrotor inner loop) turn their CasADi SX
+expressions into something cheap to call from the control loop:
 
-* :func:`jit` compiles an SX function to machine code with the system C compiler (CasADi's
-  ``shell`` JIT, a fraction of a second once per process). Where that fails (no compiler, no
-  writable temporary directory) one RuntimeWarning per function name says so and CasADi's SX
-  virtual machine evaluates the same expressions: same numbers, about 5-10x slower. FMA
-  contraction is off, so compiled code rounds like the virtual machine.
+* :func:`jit` generates C for an SX function (CasADi's code generator), compiles it with the
+  system C compiler into a shared library and loads it (``casadi.external``). Libraries are
+  cached on disk under a hash of the generated source and the flags, so only the first run
+  on a machine pays the compiler (0.3-0.6 s per function); later runs load in milliseconds.
+  The cache is ``$BULLET_SWARM_CACHE``, else ``$XDG_CACHE_HOME/bullet_swarm``, else
+  ``~/.cache/bullet_swarm``. Where compiling fails (no compiler, nothing writable) one
+  RuntimeWarning per function says so and CasADi's SX virtual machine evaluates the same
+  expressions: same numbers, 5-10x slower. FMA contraction is off, so compiled code rounds
+  like the virtual machine.
 * :func:`bind` returns an evaluator that reads numpy arrays and writes numpy arrays in place
   through a function buffer: no numpy -> DM conversion, which would cost more than the
   arithmetic for these sizes. CasADi stores matrices column-major, so a (k, n) CasADi matrix is
@@ -16,34 +20,84 @@ their CasADi SX expressions into something cheap to call from the control loop:
 
 from __future__ import annotations
 
+import hashlib
+import os
+import shutil
+import subprocess
 import tempfile
 import warnings
+from pathlib import Path
 
 import casadi as ca
 
 _warned: set[str] = set()
 
 
+def cache_dir() -> Path:
+    """Where compiled libraries are kept (see the module docstring)."""
+    explicit = os.environ.get("BULLET_SWARM_CACHE")
+    if explicit:
+        return Path(explicit)
+    base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
+    return Path(base) / "bullet_swarm"
+
+
+def _compiler() -> str:
+    cc = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
+    if not cc:
+        raise RuntimeError("no C compiler found (set CC, or install gcc)")
+    return cc
+
+
+def _library(function: ca.Function, flags: list[str]) -> tuple[str, Path]:
+    """(symbol, path) of the compiled shared library of ``function``, built unless cached.
+
+    The key hashes the function itself (its serialised expression graph), the flags, the
+    compiler and CasADi's version; the symbol carries it too, so two variants of a function
+    (other parameters) loaded in one process never share a name."""
+    cc = _compiler()
+    key = hashlib.sha256(b"\0".join([function.serialize().encode(), " ".join(flags).encode(),
+                                     cc.encode(), ca.__version__.encode()])).hexdigest()[:16]
+    symbol = f"{function.name()}_{key}"
+    library = cache_dir() / f"{symbol}.so"
+    if library.exists():
+        return symbol, library
+    named = ca.Function(symbol, function.sx_in(), function.call(function.sx_in()),
+                        function.name_in(), function.name_out())
+    library.parent.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory() as tmp:
+        generator = ca.CodeGenerator(f"{symbol}.c", {"with_header": False})
+        generator.add(named)
+        generator.generate(tmp + os.sep)
+        fd, partial = tempfile.mkstemp(dir=library.parent, suffix=".so.part")
+        os.close(fd)
+        try:
+            done = subprocess.run([cc, *flags, "-shared", "-fPIC", str(Path(tmp, f"{symbol}.c")),
+                                   "-o", partial], capture_output=True, text=True)
+            if done.returncode != 0:
+                raise RuntimeError(f"{cc} failed: {done.stderr.strip()[:500]}")
+            os.replace(partial, library)  # atomic: concurrent runs never load half a file
+        finally:
+            if os.path.exists(partial):
+                os.remove(partial)
+    return symbol, library
+
+
 def jit(function: ca.Function, enabled: bool = True, opt_level: int = 2) -> ca.Function:
-    """``function`` (an SX Function) compiled to machine code, or itself if that fails.
+    """``function`` (an SX Function) as compiled code, or itself if compiling fails.
 
     ``opt_level`` is the compiler's -O level: 2 for small functions called very often; 1
     halves the compile time of large ones for ~10 % slower code."""
     if not enabled:
         return function
     try:
-        return ca.Function(function.name(), function.sx_in(), function.call(function.sx_in()),
-                           function.name_in(), function.name_out(),
-                           {"jit": True, "compiler": "shell",
-                            "jit_options": {"flags": [f"-O{opt_level}", "-ffp-contract=off"],
-                                            "verbose": False,
-                                            "directory": tempfile.gettempdir()}})
-    except RuntimeError as err:
+        symbol, library = _library(function, [f"-O{opt_level}", "-ffp-contract=off"])
+        return ca.external(symbol, str(library))
+    except (OSError, RuntimeError) as err:
         if function.name() not in _warned:
             _warned.add(function.name())
-            warnings.warn(f"{function.name()}: not compiled (no working C compiler?), using "
-                          f"CasADi's SX virtual machine, slower: {err}", RuntimeWarning,
-                          stacklevel=2)
+            warnings.warn(f"{function.name()}: not compiled, using CasADi's SX virtual machine "
+                          f"(slower; same numbers): {err}", RuntimeWarning, stacklevel=2)
         return function
 
 

@@ -9,9 +9,9 @@ MPC or of PyBullet.
 The law is written once, on CasADi symbols for one point (``_closest``, ``_field``), and
 compiled into CasADi Functions cached per curve; the public functions evaluate them over arrays
 of points. The horizon reference, evaluated every control tick for every agent (N + 1 field
-evaluations each), runs as one mapped Function through a zero-copy buffer: ~0.2 ms for 8 agents
-and N = 10, where the same law in numpy took ~3 ms (per-call overhead of ~60 small array ops per
-field evaluation).
+evaluations each), is compiled to C (compiled.py) and runs as one mapped Function through a
+zero-copy buffer: 0.07 ms for 8 agents and N = 10, where the same law in numpy took ~3.9 ms
+(per-call overhead of ~60 small array ops per field evaluation).
 """
 
 from __future__ import annotations
@@ -120,10 +120,10 @@ def _horizon_function(curve, n_steps: int, n_agents: int) -> ca.Function:
         pos.append(p)
         vel.append(phi)
         p = p + phi * dt
-    # Not JIT-compiled: the C compiler takes ~1 s on these ~4,000 operations per agent, as
-    # long as the SX virtual machine needs for ~5,000 ticks (0.26 vs 0.07 ms for 8 agents).
-    one = ca.Function("field_horizon", [p0, direction, t, dt, v_r, k_f],
-                      [ca.horzcat(*pos), ca.horzcat(*vel), *here])
+    # Compiled: ~4,000 operations per agent; 0.07 instead of 0.26 ms per tick for 8 agents
+    # (SX virtual machine), for ~1 s of compiler on the first run with this curve and N.
+    one = compiled.jit(ca.Function("field_horizon", [p0, direction, t, dt, v_r, k_f],
+                                   [ca.horzcat(*pos), ca.horzcat(*vel), *here]), opt_level=1)
     # t, dt, v_r and k_f are shared by all agents (not repeated per column).
     return one.map("horizon_map", "serial", n_agents, [2, 3, 4, 5], [])
 

@@ -11,7 +11,7 @@ Owns the work done for every drone between reading its state and applying its wr
 Why compiled: at 240 Hz the numpy version costs ~0.25 ms per step for 8 drones, almost all of
 it the fixed overhead of ~60 small numpy calls, while the arithmetic is ~400 operations per
 drone. The same chain is written once per drone as a CasADi SX expression, compiled to machine
-code with the system C compiler (CasADi's JIT, ~0.2 s once per process and parameter set) and
+code with the system C compiler (compiled.py: ~0.3 s on the first run, then cached on disk) and
 mapped over the fleet; it is evaluated through a function buffer bound to numpy arrays (no
 conversion; the pattern of mpc.py): ~5 µs for 8 drones. Without a working C compiler CasADi's
 SX virtual machine evaluates the same expressions (~4 µs per drone).

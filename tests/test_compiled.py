@@ -1,0 +1,51 @@
+"""compiled.py: compiled functions equal the SX virtual machine, are cached on disk, and fall
+back to the virtual machine (with a warning) when there is no compiler."""
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from bullet_swarm import compiled
+
+
+def sample_function(name="sample"):
+    x, y = ca.SX.sym("x", 3), ca.SX.sym("y")
+    out = ca.if_else(y > 0, ca.sin(x) * y + ca.sqrt(ca.sumsqr(x)), ca.atan(x) / (1 + y * y))
+    return ca.Function(name, [x, y], [out, ca.dot(x, x) * y])
+
+
+def evaluate(f, x, y):
+    a, b = f(x, y)
+    return np.asarray(a), np.asarray(b)
+
+
+def test_compiled_equals_the_virtual_machine_and_is_cached(tmp_path, monkeypatch):
+    monkeypatch.setenv("BULLET_SWARM_CACHE", str(tmp_path))
+    vm = sample_function()
+    fast = compiled.jit(vm)
+    assert fast.class_name() == "External" and vm.class_name() == "SXFunction"
+    libraries = list(tmp_path.glob("*.so"))
+    assert len(libraries) == 1
+    rng = np.random.default_rng(0)
+    for _ in range(50):
+        x, y = rng.normal(size=3), float(rng.normal())
+        for got, want in zip(evaluate(fast, x, y), evaluate(vm, x, y)):
+            np.testing.assert_array_equal(got, want)  # same rounding: FMA contraction off
+    stamp = libraries[0].stat().st_mtime_ns
+    again = compiled.jit(sample_function())  # same function: loaded from the cache
+    assert list(tmp_path.glob("*.so")) == libraries
+    assert libraries[0].stat().st_mtime_ns == stamp
+    np.testing.assert_array_equal(evaluate(again, np.ones(3), 2.0)[0],
+                                  evaluate(vm, np.ones(3), 2.0)[0])
+    compiled.jit(sample_function(), opt_level=1)  # other flags: another library
+    assert len(list(tmp_path.glob("*.so"))) == 2
+
+
+def test_without_a_compiler_the_virtual_machine_is_used_with_a_warning(tmp_path, monkeypatch):
+    monkeypatch.setenv("BULLET_SWARM_CACHE", str(tmp_path))
+    monkeypatch.setenv("CC", str(tmp_path / "no-such-compiler"))
+    vm = sample_function("sample_no_cc")
+    with pytest.warns(RuntimeWarning, match="not compiled"):
+        f = compiled.jit(vm)
+    assert f is vm
+    assert not list(tmp_path.glob("*.so*"))  # nothing half-written left behind
