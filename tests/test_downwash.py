@@ -10,7 +10,7 @@ import pybullet as p
 import pytest
 
 from bullet_swarm.downwash import DownwashParams, ParticleSystem
-from bullet_swarm.downwash.particles import BIRTH_STEP, BIRTH_T
+from bullet_swarm.downwash.particles import BIRTH_STEP, BIRTH_T, CHECK_T
 from bullet_swarm.quadrotor import CrazyflieParams, QuadrotorFleet
 from bullet_swarm.quadrotor.control import quat_to_rotmat
 from bullet_swarm.world import World, agent_colors
@@ -30,7 +30,8 @@ def world():
         yield w
 
 
-def make(world: World, positions, pinned=(), params: DownwashParams = DEFAULTS, seed: int = 0):
+def make(world: World, positions, pinned=(), params: DownwashParams = DEFAULTS, seed: int = 0,
+         compiled: bool = True):
     """Fleet at ``positions`` with particles; drones in ``pinned`` are sensors: their base is
     put back at its start, level and at rest, before every physics step (a hook that runs
     before the particles', so they are tested at that pose)."""
@@ -44,7 +45,7 @@ def make(world: World, positions, pinned=(), params: DownwashParams = DEFAULTS, 
                 p.resetBaseVelocity(f.body_ids[j], [0, 0, 0], [0, 0, 0],
                                     physicsClientId=world.client)
         fleet.external_force_hook = hold
-    system = ParticleSystem(world, fleet, params, seed=seed)
+    system = ParticleSystem(world, fleet, params, seed=seed, compiled=compiled)
     system.install()
     return fleet, system
 
@@ -199,12 +200,13 @@ def test_an_off_centre_wake_tilts_the_drone_below_towards_it(world):
     assert abs(tilt_deg[0, 1]) < 0.5 * abs(tilt_deg[0, 0]), tilt_deg    # and not sideways
 
 
-def _dash(max_speed_mps: float):
+def _dash(max_speed_mps: float, compiled: bool = True):
     """Two pairs: one hovering 0.3 m apart, and a drone that dashes 3 m under a hovering one
     (PD at the tilt limit: faster than 2 m/s) and back."""
     with World(physics_hz=240.0) as w:
         start = np.array([[0.0, 0.0, 1.3], [0.03, 0.0, 1.0], [5.0, 0.0, 1.3], [3.5, 0.0, 1.0]])
-        fleet, system = make(w, start, params=DownwashParams(max_drone_speed_mps=max_speed_mps))
+        fleet, system = make(w, start, params=DownwashParams(max_drone_speed_mps=max_speed_mps),
+                             compiled=compiled)
         setpoints = start.copy()
         fastest = 0.0
         for tick in range(40):
@@ -225,6 +227,38 @@ def test_the_wake_up_schedule_skips_no_hit():
     assert scheduled["hits"][3] > 0 and scheduled["hits"][1] > 0
     np.testing.assert_array_equal(scheduled["hits"], brute["hits"])
     np.testing.assert_array_equal(scheduled["impulse_Ns"], brute["impulse_Ns"])
+    numpy_cull, _ = _dash(DEFAULTS.max_drone_speed_mps, compiled=False)
+    np.testing.assert_array_equal(scheduled["hits"], numpy_cull["hits"])
+    np.testing.assert_array_equal(scheduled["impulse_Ns"], numpy_cull["impulse_Ns"])
+
+
+def test_the_compiled_cull_computes_what_the_numpy_one_does(world):
+    """native.py against cull.window on the same particle state (four pairs of drones 0.3 m
+    apart, mid-flight, a window with particles near the lower drones): the same particles to
+    ray-test, the same distances travelled bit for bit (they become the rays' end points), and
+    the same wake-up times to rounding."""
+    from bullet_swarm.downwash import cull, native
+    base = np.array([[x, 0.0, 1.0] for x in (0.0, 1.0, 2.0, 3.0)])
+    start = np.vstack([base + [0.0, 0.0, 0.3], base + [0.02, -0.01, 0.0]])
+    fleet, system = make(world, start)
+    for _ in range(8):
+        hold_step(fleet, start)
+    compiled = native.compiled_cull(system.particles)
+    if compiled is None:
+        pytest.skip("no C compiler")
+    parts, pos = system.particles, fleet.state()[0]
+    t0 = fleet.step_index * DT_S
+    args = (pos, t0, t0 + WINDOW_S, 2.5, DEFAULTS.cull_radius_m)
+    before = parts.data.copy()
+    reference = cull.window(parts, *args)
+    wake_numpy = parts.field(CHECK_T).copy()
+    parts.data[:] = before
+    result = compiled(*args)
+    assert reference is not None and len(reference[0]) > 10
+    for x, y in zip(result, reference):
+        np.testing.assert_array_equal(x, y)
+    np.testing.assert_allclose(parts.field(CHECK_T), wake_numpy, rtol=1e-12, atol=0.0)
+    assert np.count_nonzero(wake_numpy != before[CHECK_T, : parts.n]) > 100   # looked at
 
 
 # ----- removal -----

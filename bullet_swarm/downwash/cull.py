@@ -32,6 +32,8 @@ passes within r of a drone iff perp² + (along − clip(along, s₀, s₁))² �
 |c − x₁| ≤ r + (s₁ − s₀), and s₁ − s₀ ≤ u0·W, which selects the few particles tested exactly.
 Those that pass get a ray test (hits.py).
 
+:func:`window` does a window's work in numpy; native.py compiles the same computation (one
+call instead of ~60 numpy calls, each ~2 µs here) and is used when a C compiler is found.
 Arrays over (drone, particle) pairs are (n, k), a row per drone: numpy reduces and broadcasts
 along long contiguous rows much faster than along a short last axis.
 """
@@ -39,8 +41,12 @@ along long contiguous rows much faster than along a short last axis.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Optional
 
 import numpy as np
+
+from bullet_swarm.downwash.particles import (BIRTH_T, CHECK_T, CORE, CORE2, CORE_T, DEATH_T,
+                                             EMITTER, Q, U0, Particles, distance_at, speed_at)
 
 #: Rows of the line features: o (3), d (3), o·d, |o|², 1.
 N_LINE_ROWS = 9
@@ -85,7 +91,9 @@ def look(features: np.ndarray, matrix: np.ndarray, emitter: np.ndarray, s_end_m:
     ahead = along - s_end_m                           # the drone's lead on x₁ along the line
     to_point = ahead * ahead
     to_point += perp2                                 # |c − x₁|²
-    beside = np.where(ahead > 0.0, perp2, to_point)   # h²
+    beside = np.minimum(ahead, 0.0, out=ahead)
+    beside *= beside
+    beside += perp2                                   # h²
     # (rounding can make perp² ≈ −1e-16: clipped at 0, which only wakes earlier)
     nearest = np.sqrt(np.maximum(to_point.min(axis=0), 0.0))
     slow = np.sqrt(np.maximum(beside.min(axis=0), 0.0))
@@ -105,3 +113,44 @@ def window_near(along: np.ndarray, perp2: np.ndarray, s_start_m: np.ndarray,
     off *= off
     off += perp2
     return np.flatnonzero(off.min(axis=0) <= radius_m * radius_m)
+
+
+#: What a window's cull returns: the stored particles to ray-test (ascending), and their
+#: distances travelled at the window's start and end (k,) — or None when there are none.
+Culled = Optional[tuple[np.ndarray, np.ndarray, np.ndarray]]
+
+
+def window(parts: Particles, centres_m: np.ndarray, t_start_s: float, t_end_s: float,
+           drone_speed_mps: float, radius_m: float) -> Culled:
+    """A window's cull in numpy: look at the particles whose wake-up time has come (set their
+    next one, for ever if they will be dead by then) and return those whose segment over
+    [t_start, t_end] passes within ``radius_m`` of a drone centre (n, 3) other than their
+    emitter (see the module docstring)."""
+    d = parts.data[:, : parts.n]
+    due = np.flatnonzero(d[CHECK_T] <= t_end_s)
+    if len(due) == 0:
+        return None
+    cols = d[: DEATH_T + 1, due]
+    s_end = distance_at(t_end_s - cols[BIRTH_T], cols[U0], cols[CORE], cols[Q], cols[CORE2],
+                        cols[CORE_T])
+    v, w, r = drone_speed_mps, t_end_s - t_start_s, radius_m
+    # r + the distance travelled in the window: at most its speed at the window's start (its
+    # speed only falls; s ≥ s_end − u0·W then) times W
+    u0, core = cols[U0], cols[CORE]
+    reach = r + w * u0 * np.minimum(1.0, core / np.maximum(s_end - w * u0, 1e-9))
+    seen = look(cols[:N_LINE_ROWS], drone_matrix(centres_m), cols[EMITTER].astype(np.int64),
+                s_end, speed_at(s_end, u0, core), reach, v, r + v * w)
+    wake = t_end_s + np.maximum(seen.delay_s, 0.0)
+    d[CHECK_T, due] = np.where(wake < cols[DEATH_T], wake, np.inf)
+    cand = seen.candidates
+    if len(cand):
+        cand = cand[cols[DEATH_T, cand] > t_start_s]   # (a reset schedule wakes the dead too)
+    if len(cand) == 0:
+        return None
+    sub = cols[:, cand]
+    s_start = distance_at(t_start_s - sub[BIRTH_T], sub[U0], sub[CORE], sub[Q], sub[CORE2],
+                          sub[CORE_T])
+    near = window_near(seen.along[:, cand], seen.perp2[:, cand], s_start, s_end[cand], r)
+    if len(near) == 0:
+        return None
+    return due[cand[near]], s_start[near], s_end[cand[near]]

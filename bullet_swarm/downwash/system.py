@@ -26,6 +26,7 @@ Python for the per-drone bookkeeping.
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 from typing import Callable, Optional
@@ -33,7 +34,7 @@ from typing import Callable, Optional
 import numpy as np
 import pybullet as p
 
-from bullet_swarm.downwash import cull, hits
+from bullet_swarm.downwash import cull, hits, native
 from bullet_swarm.downwash.params import DownwashParams
 from bullet_swarm.downwash.particles import (ABSORBED, BIRTH_T, CHECK_T, CORE, CORE2, CORE_T,
                                              DEATH_T, DX, DZ, EMITTER, FATE, MOMENTUM, OX, OZ, Q,
@@ -59,6 +60,9 @@ class ParticleSystem:
     seed : int
         Seed of the numpy Generator that draws emission points, directions and times: the same
         seed and the same flight give identical particles and impulses.
+    compiled : bool
+        Use the compiled cull (native.py) when a C compiler works; False: numpy always (the
+        same hits and impulses, slower).
 
     Attributes
     ----------
@@ -77,12 +81,14 @@ class ParticleSystem:
     """
 
     def __init__(self, world, fleet, params: DownwashParams = DownwashParams(),
-                 seed: int = 0) -> None:
+                 seed: int = 0, compiled: bool = True) -> None:
         self.world = world
         self.fleet = fleet
         self.params = params
         self.rng = np.random.default_rng(seed)
         self.particles = Particles(params.max_particles)
+        window = native.compiled_cull(self.particles) if compiled else None
+        self._window = window or functools.partial(cull.window, self.particles)
         self.dt_s = 1.0 / world.physics_hz
         self._client = world.client
         self._body_ids = list(fleet.body_ids)
@@ -237,19 +243,31 @@ class ParticleSystem:
         return np.array([pose[0] for pose in poses]), np.array([pose[1] for pose in poses])
 
     def _guard_speed_bound(self, pos: np.ndarray, step_index: int, t_start: float) -> None:
-        """Keep the schedule's drone-speed bound v above the drones' measured speed (an upper
-        estimate: √3 × the largest coordinate change per second since the last window). When a
-        drone exceeds v/1.5, v is raised to twice its speed and every particle is looked at
-        again now; v returns towards ``max_drone_speed_mps`` as the drones slow."""
+        """Keep the schedule's drone-speed bound v above the drones' measured speed (the
+        largest displacement of a centre of mass since the last window, per second: the very
+        test points the schedule bounds).
+
+        When a drone exceeds v/1.5, v is raised to twice its speed. If it did not exceed v
+        itself, every wake-up time still ahead is brought forward in the ratio old v / new v
+        (what was safe for σ at the old bound is safe for σ·v_old/v_new at the new one, from
+        now on: cull.py); if it did, every particle is looked at again now. v returns towards
+        ``max_drone_speed_mps`` as the drones slow."""
         if self._prev_pos is not None and step_index > self._prev_step:
-            largest = float(np.abs(pos - self._prev_pos).max())
-            fastest = math.sqrt(3.0) * largest / ((step_index - self._prev_step) * self.dt_s)
-            if 1.5 * fastest > self._speed_bound:
-                self.particles.field(CHECK_T)[:] = t_start
+            step = pos - self._prev_pos
+            largest = math.sqrt(float((step * step).sum(axis=1).max()))
+            fastest = largest / ((step_index - self._prev_step) * self.dt_s)
+            v = self._speed_bound
+            if 1.5 * fastest > v:
+                check = self.particles.field(CHECK_T)
+                if fastest <= v:
+                    check -= t_start
+                    check *= v / (2.0 * fastest)
+                    check += t_start
+                else:
+                    check[:] = t_start
                 self._speed_bound = 2.0 * fastest
             else:
-                self._speed_bound = max(self.params.max_drone_speed_mps,
-                                        min(self._speed_bound, 2.0 * fastest))
+                self._speed_bound = max(self.params.max_drone_speed_mps, min(v, 2.0 * fastest))
         self._prev_pos, self._prev_step = pos, step_index
 
     def _emit(self, pos: np.ndarray, quats: np.ndarray, step_index: int, t_start: float,
@@ -273,42 +291,13 @@ class ParticleSystem:
         self.emitted += new.shape[1]
 
     def _cull(self, pos: np.ndarray, t_start: float, t_end: float):
-        """Particles to ray-test in the window [t_start, t_end] (cull.py); reschedules those
-        looked at. Returns (rows, cols, s_start, s_end) — ``rows`` the stored particles whose
-        segment over the window may come within the cull radius r of a drone other than
-        their emitter, ``cols`` their data, ``s_start``/``s_end`` their distances travelled at
-        the window's start and end — or None when there is none.
-
-        Only particles whose wake-up time has come are looked at; each sleeps for
-        :func:`cull.look`'s delay (for ever, if it will be dead by then).
-        """
-        parts, r = self.particles, self.params.cull_radius_m
-        d = parts.data[:, : parts.n]
-        due = np.flatnonzero(d[CHECK_T] <= t_end)
-        if len(due) == 0:
+        """Particles to ray-test in the window [t_start, t_end], and their data: (rows, cols,
+        s_start, s_end), or None (cull.py, compiled or not)."""
+        culled = self._window(pos, t_start, t_end, self._speed_bound, self.params.cull_radius_m)
+        if culled is None:
             return None
-        cols = d[: DEATH_T + 1, due]
-        s_end = distance_at(t_end - cols[BIRTH_T], cols[U0], cols[CORE], cols[Q], cols[CORE2],
-                            cols[CORE_T])
-        v, window = self._speed_bound, t_end - t_start
-        seen = cull.look(cols[: cull.N_LINE_ROWS], cull.drone_matrix(pos),
-                         cols[EMITTER].astype(np.int64), s_end,
-                         speed_at(s_end, cols[U0], cols[CORE]), r + window * cols[U0], v,
-                         r + v * window)
-        wake = t_end + np.maximum(seen.delay_s, 0.0)
-        d[CHECK_T, due] = np.where(wake < cols[DEATH_T], wake, np.inf)
-        cand = seen.candidates
-        if len(cand) == 0:
-            return None
-        cand = cand[cols[DEATH_T, cand] > t_start]     # (a reset schedule wakes the dead too)
-        sub = cols[:, cand]
-        s_start = distance_at(t_start - sub[BIRTH_T], sub[U0], sub[CORE], sub[Q], sub[CORE2],
-                              sub[CORE_T])
-        near = cull.window_near(seen.along[:, cand], seen.perp2[:, cand], s_start,
-                                s_end[cand], r)
-        if len(near) == 0:
-            return None
-        return due[cand[near]], sub[:, near], s_start[near], s_end[cand[near]]
+        rows, s_start, s_end = culled
+        return rows, self.particles.data[: DEATH_T + 1, rows], s_start, s_end
 
     def _hit(self, d: np.ndarray, pos: np.ndarray, t_start: float, t_end: float,
              ray: np.ndarray, cols: np.ndarray, s_start: np.ndarray,
