@@ -243,7 +243,7 @@ def test_the_compiled_cull_computes_what_the_numpy_one_does(world):
     fleet, system = make(world, start)
     for _ in range(8):
         hold_step(fleet, start)
-    compiled = native.compiled_cull(system.particles)
+    compiled = native.compiled_kernels(system.particles)
     if compiled is None:
         pytest.skip("no C compiler")
     parts, pos = system.particles, fleet.state()[0]
@@ -253,7 +253,7 @@ def test_the_compiled_cull_computes_what_the_numpy_one_does(world):
     reference = cull.window(parts, *args)
     wake_numpy = parts.field(CHECK_T).copy()
     parts.data[:] = before
-    result = compiled(*args)
+    result = compiled.window(*args)
     assert reference is not None and len(reference[0]) > 10
     for x, y in zip(result, reference):
         np.testing.assert_array_equal(x, y)

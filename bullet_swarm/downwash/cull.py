@@ -41,12 +41,13 @@ along long contiguous rows much faster than along a short last axis.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Optional
+from typing import NamedTuple, Optional
 
 import numpy as np
 
-from bullet_swarm.downwash.particles import (BIRTH_T, CHECK_T, CORE, CORE2, CORE_T, DEATH_T,
-                                             EMITTER, Q, U0, Particles, distance_at, speed_at)
+from bullet_swarm.downwash.particles import (BIRTH_T, CHECK_T, CORE, CORE2, CORE_T, DEATH_T, DX,
+                                             DZ, EMITTER, OX, OZ, Q, U0, Particles, distance_at,
+                                             speed_at)
 
 #: Rows of the line features: o (3), d (3), o·d, |o|², 1.
 N_LINE_ROWS = 9
@@ -115,17 +116,26 @@ def window_near(along: np.ndarray, perp2: np.ndarray, s_start_m: np.ndarray,
     return np.flatnonzero(off.min(axis=0) <= radius_m * radius_m)
 
 
-#: What a window's cull returns: the stored particles to ray-test (ascending), and their
-#: distances travelled at the window's start and end (k,) — or None when there are none.
-Culled = Optional[tuple[np.ndarray, np.ndarray, np.ndarray]]
+class Rays(NamedTuple):
+    """The particles a window's cull sends to the ray tests, in storage order."""
+
+    rows: np.ndarray           #: (k,) where they are stored
+    emitter: np.ndarray        #: (k,) index of each one's emitting drone
+    s_start_m: np.ndarray      #: (k,) distance travelled at the window's start
+    s_end_m: np.ndarray        #: (k,) and at its end
+    start_m: np.ndarray        #: (3, k) position at the window's start, o + s_start·d
+    end_m: np.ndarray          #: (3, k) and at its end
+
+
+Culled = Optional[Rays]
 
 
 def window(parts: Particles, centres_m: np.ndarray, t_start_s: float, t_end_s: float,
            drone_speed_mps: float, radius_m: float) -> Culled:
     """A window's cull in numpy: look at the particles whose wake-up time has come (set their
-    next one, for ever if they will be dead by then) and return those whose segment over
-    [t_start, t_end] passes within ``radius_m`` of a drone centre (n, 3) other than their
-    emitter (see the module docstring)."""
+    next one, for ever if they will be dead by then) and return the :class:`Rays` of those
+    whose segment over [t_start, t_end] passes within ``radius_m`` of a drone centre (n, 3)
+    other than their emitter, or None (see the module docstring)."""
     d = parts.data[:, : parts.n]
     due = np.flatnonzero(d[CHECK_T] <= t_end_s)
     if len(due) == 0:
@@ -153,4 +163,7 @@ def window(parts: Particles, centres_m: np.ndarray, t_start_s: float, t_end_s: f
     near = window_near(seen.along[:, cand], seen.perp2[:, cand], s_start, s_end[cand], r)
     if len(near) == 0:
         return None
-    return due[cand[near]], s_start[near], s_end[cand[near]]
+    sub, s_start, s_end = sub[:, near], s_start[near], s_end[cand[near]]
+    origin, direction = sub[OX:OZ + 1], sub[DX:DZ + 1]
+    return Rays(due[cand[near]], sub[EMITTER].astype(np.int64), s_start, s_end,
+                origin + s_start * direction, origin + s_end * direction)

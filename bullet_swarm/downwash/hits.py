@@ -45,17 +45,17 @@ def _ray_batch(start_m: np.ndarray, end_m: np.ndarray, client: int,
                threads: int) -> tuple[np.ndarray, np.ndarray]:
     """Body uid (−1: none) and hit position (3, k) of the first hit along each ray."""
     k = start_m.shape[1]
-    uids = np.empty(k, dtype=np.int64)
-    hit_pos = np.empty((k, 3))
-    for lo in range(0, k, _RAY_CHUNK):
-        hi = min(k, lo + _RAY_CHUNK)
-        results = p.rayTestBatch(start_m[:, lo:hi].T, end_m[:, lo:hi].T, numThreads=threads,
+    if k <= _RAY_CHUNK:                  # (plain lists: PyBullet reads them faster than arrays)
+        results = p.rayTestBatch(start_m.T.tolist(), end_m.T.tolist(), numThreads=threads,
                                  physicsClientId=client)
-        if len(results) != hi - lo:
-            raise RuntimeError(f"rayTestBatch returned {len(results)} results for {hi - lo} rays")
-        uids[lo:hi] = [r[0] for r in results]
-        hit_pos[lo:hi] = [r[3] for r in results]
-    return uids, hit_pos.T
+        if len(results) != k:
+            raise RuntimeError(f"rayTestBatch returned {len(results)} results for {k} rays")
+        return (np.array([r[0] for r in results], dtype=np.int64),
+                np.array([r[3] for r in results]).reshape(k, 3).T)
+    parts = [_ray_batch(start_m[:, lo:lo + _RAY_CHUNK], end_m[:, lo:lo + _RAY_CHUNK], client,
+                        threads) for lo in range(0, k, _RAY_CHUNK)]
+    return (np.concatenate([uid for uid, _ in parts]),
+            np.concatenate([pos for _, pos in parts], axis=1))
 
 
 def cast(start_m: np.ndarray, end_m: np.ndarray, skip_uid: np.ndarray,
@@ -121,11 +121,10 @@ def apply_loads(body_ids: list[int], impulse_Ns: np.ndarray, moment_Nms: np.ndar
     torque (WORLD_FRAME) over ``duration_s``, for the current physics step; return the loads
     (drone, force, torque) so they can be applied again in the window's other steps."""
     loads = []
+    forces, torques = (impulse_Ns / duration_s).tolist(), (moment_Nms / duration_s).tolist()
     for j in np.flatnonzero(hits).tolist():
-        force = (impulse_Ns[j] / duration_s).tolist()
-        torque = (moment_Nms[j] / duration_s).tolist()
-        p.applyExternalForce(body_ids[j], -1, force, body_pos_m[j].tolist(), p.WORLD_FRAME,
-                             physicsClientId=client)
-        p.applyExternalTorque(body_ids[j], -1, torque, p.WORLD_FRAME, physicsClientId=client)
-        loads.append((j, force, torque))
+        p.applyExternalForce(body_ids[j], -1, forces[j], body_pos_m[j].tolist(), p.WORLD_FRAME,
+                             client)
+        p.applyExternalTorque(body_ids[j], -1, torques[j], p.WORLD_FRAME, client)
+        loads.append((j, forces[j], torques[j]))
     return loads

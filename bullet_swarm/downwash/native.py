@@ -32,7 +32,7 @@ from typing import Optional
 import numpy as np
 
 from bullet_swarm.downwash import particles as pt
-from bullet_swarm.downwash.cull import Culled
+from bullet_swarm.downwash.cull import Culled, Rays
 from bullet_swarm.downwash.particles import Particles
 
 _FLAGS = ["-O3", "-fno-math-errno", "-fno-trapping-math", "-ffp-contract=off", "-shared",
@@ -47,9 +47,12 @@ _SOURCE = r"""
 #include <stdint.h>
 
 enum {OX = %(OX)d, OY = %(OY)d, OZ = %(OZ)d, DX = %(DX)d, DY = %(DY)d, DZ = %(DZ)d,
-      U0 = %(U0)d, CORE = %(CORE)d, Q = %(Q)d, CORE2 = %(CORE2)d, CORE_T = %(CORE_T)d,
-      EMITTER = %(EMITTER)d, BIRTH_T = %(BIRTH_T)d, DEATH_T = %(DEATH_T)d, CHECK_T = %(CHECK_T)d,
+      OD = %(OD)d, OO = %(OO)d, ONE = %(ONE)d, U0 = %(U0)d, CORE = %(CORE)d, Q = %(Q)d,
+      CORE2 = %(CORE2)d, CORE_T = %(CORE_T)d, EMITTER = %(EMITTER)d, BIRTH_T = %(BIRTH_T)d,
+      DEATH_T = %(DEATH_T)d, CHECK_T = %(CHECK_T)d, FATE = %(FATE)d, MOMENTUM = %(MOMENTUM)d,
+      BIRTH_STEP = %(BIRTH_STEP)d, N_FIELDS = %(N_FIELDS)d,
       S0 = %(S0)d, S1 = %(S1)d, U1 = %(U1)d, H2 = %(H2)d, W2 = %(W2)d, G2 = %(G2)d};
+static const double EXPIRES = %(EXPIRES)r, GROUNDS = %(GROUNDS)r;
 static const int GATHERED[] = {OX, OY, OZ, DX, DY, DZ, U0, CORE, Q, CORE2, CORE_T, EMITTER,
                                BIRTH_T, DEATH_T};
 
@@ -89,11 +92,12 @@ static void pairs(int64_t k, double cx, double cy, double cz, double j,
     }
 }
 
+/* out_i: rows, emitter (2 rows of stride); out_f: s_start, s_end, start (3), end (3) */
 int64_t cull_window(double *restrict data, int64_t stride, int64_t n,
                     const double *restrict centres, int64_t centre_stride, int64_t n_drones,
                     double t0, double t1, double v, double margin, double radius,
-                    int64_t *restrict due, double *restrict work, int64_t *restrict rows,
-                    double *restrict s_start, double *restrict s_end)
+                    int64_t *restrict due, double *restrict work, int64_t *restrict out_i,
+                    double *restrict out_f)
 {
     double *restrict check = data + CHECK_T * stride;
     int64_t k = 0;
@@ -135,20 +139,172 @@ int64_t cull_window(double *restrict data, int64_t stride, int64_t n,
         double death = w[DEATH_T][a];
         check[due[a]] = wake < death ? wake : INFINITY;
         if (w[G2][a] <= r2 && death > t0) {
-            rows[m] = due[a];
-            s_start[m] = w[S0][a];
-            s_end[m] = w[S1][a];
+            double s0 = w[S0][a], s1 = w[S1][a];
+            out_i[m] = due[a];
+            out_i[stride + m] = (int64_t)w[EMITTER][a];
+            out_f[m] = s0;
+            out_f[stride + m] = s1;
+            for (int c = 0; c < 3; c++) {        /* o + s·d, as numpy: the product first */
+                out_f[(2 + c) * stride + m] = w[OX + c][a] + s0 * w[DX + c][a];
+                out_f[(5 + c) * stride + m] = w[OX + c][a] + s1 * w[DX + c][a];
+            }
             m++;
         }
     }
     return m;
 }
+
+/* particles.disc_and_directions, element by element (libm, as numpy calls it here) */
+void emit_disc(int64_t k, int64_t per, const double *restrict u, double prop_radius,
+               double sigma, double neg_tail, double two_pi, double *restrict body,
+               double *restrict inv_cos)
+{
+    const double *u0 = u, *u1 = u + k * per, *u2 = u + 2 * k * per, *u3 = u + 3 * k * per;
+    for (int64_t i = 0; i < k; i++) {
+        double *b = body + i * 6 * per;          /* (3, 2, per) of rotor i */
+        for (int64_t p = 0; p < per; p++) {
+            int64_t e = i * per + p;
+            double r0 = sqrt(u0[e]) * prop_radius;
+            double r1 = sigma * sqrt(-2.0 * log1p(neg_tail * u1[e]));
+            double a0 = two_pi * u2[e], a1 = two_pi * u3[e];
+            b[p] = r0 * cos(a0);
+            b[per + p] = r1 * cos(a1);
+            b[2 * per + p] = r0 * sin(a0);
+            b[3 * per + p] = r1 * sin(a1);
+            b[4 * per + p] = 0.0;
+            b[5 * per + p] = -1.0;
+            inv_cos[e] = sqrt(1.0 + r1 * r1);
+        }
+    }
+}
+
+/* particles.particle_columns into out (N_FIELDS rows of stride out_stride) */
+void emit_columns(int64_t k, int64_t per, const double *restrict world,
+                  const double *restrict inv_cos, const double *restrict hubs,
+                  const double *restrict thrust, const double *restrict drone,
+                  const double *restrict drone_thrust, const double *restrict birth,
+                  double birth_step, double speed_factor, double inv_2rhoA, double decay,
+                  double core_factor, double inv_rate, double lifetime, double *restrict out,
+                  int64_t out_stride)
+{
+    double *f[N_FIELDS];
+    for (int q = 0; q < N_FIELDS; q++) f[q] = out + q * out_stride;
+    for (int64_t i = 0; i < k; i++) {
+        double speed0 = speed_factor * sqrt(thrust[i] * inv_2rhoA);
+        double core = decay * sqrt(drone_thrust[i] * core_factor) / speed0;
+        double q = 2.0 * speed0 * core, core2 = core * core, core_t = core / speed0;
+        double momentum = thrust[i] * inv_rate;
+        const double *w = world + i * 6 * per;   /* (3, 2, per) of rotor i */
+        for (int64_t p = 0; p < per; p++) {
+            int64_t e = i * per + p;
+            double o[3], d[3];
+            for (int c = 0; c < 3; c++) {
+                o[c] = w[2 * c * per + p] + hubs[3 * i + c];
+                d[c] = w[(2 * c + 1) * per + p] / inv_cos[e];
+                f[OX + c][e] = o[c];
+                f[DX + c][e] = d[c];
+            }
+            f[OD][e] = o[0] * d[0] + o[1] * d[1] + o[2] * d[2];
+            f[OO][e] = o[0] * o[0] + o[1] * o[1] + o[2] * o[2];
+            f[ONE][e] = 1.0;
+            f[U0][e] = speed0;
+            f[CORE][e] = core;
+            f[Q][e] = q;
+            f[CORE2][e] = core2;
+            f[CORE_T][e] = core_t;
+            f[EMITTER][e] = drone[i];
+            f[MOMENTUM][e] = momentum * inv_cos[e];
+            /* where the straight path meets the ground plane, and when (time_to_travel) */
+            double s = (o[2] > 0.0 ? o[2] : 0.0) / (-d[2] > 1e-9 ? -d[2] : 1e-9);
+            double hi = s > core ? s : core;
+            double t_ground = (s < core ? s : core) / speed0 + (hi * hi - core * core) / q;
+            f[BIRTH_T][e] = birth[e];
+            f[DEATH_T][e] = birth[e] + (t_ground < lifetime ? t_ground : lifetime);
+            f[CHECK_T][e] = birth[e];
+            f[FATE][e] = t_ground < lifetime ? GROUNDS : EXPIRES;
+            f[BIRTH_STEP][e] = birth_step;
+        }
+    }
+}
+
+/* the impulses of k absorbed particles and their sums per drone, as system.py computes them
+   with hits.absorbed_impulse_Ns and hits.per_drone: particle rows, drones hit, hit points and
+   segment ends (3 rows of stride k), distances at the segment ends; drone centres, velocities
+   and angular velocities (rows of the given strides); out: impulse (n, 3), moment (n, 3),
+   hits (n) (zeroed first) */
+void absorb(int64_t k, const int64_t *restrict rows, const int64_t *restrict drone,
+            const double *restrict hit, const double *restrict end, const double *restrict s_end,
+            const double *restrict data, int64_t stride, int64_t n_drones,
+            const double *restrict centres, int64_t centre_stride, const double *restrict vel,
+            int64_t vel_stride, const double *restrict omega, int64_t omega_stride,
+            double *restrict impulse, double *restrict moment, int64_t *restrict count)
+{
+    for (int64_t j = 0; j < 3 * n_drones; j++) impulse[j] = moment[j] = 0.0;
+    for (int64_t j = 0; j < n_drones; j++) count[j] = 0;
+    for (int64_t a = 0; a < k; a++) {
+        int64_t row = rows[a], j = drone[a];
+        double d[3], x[3], r[3], w[3], v[3], p[3];
+        for (int c = 0; c < 3; c++) {
+            d[c] = data[(DX + c) * stride + row];
+            x[c] = hit[c * k + a];
+        }
+        double back = (end[a] - x[0]) * d[0] + (end[k + a] - x[1]) * d[1];
+        back = back + (end[2 * k + a] - x[2]) * d[2];
+        double s_hit = s_end[a] - back;
+        double core = data[CORE * stride + row], momentum = data[MOMENTUM * stride + row];
+        double ratio = core / (s_hit > 1e-12 ? s_hit : 1e-12);          /* speed_at */
+        double mass = momentum / (data[U0 * stride + row] * (ratio < 1.0 ? ratio : 1.0));
+        for (int c = 0; c < 3; c++) {
+            r[c] = x[c] - centres[j * centre_stride + c];
+            w[c] = omega[j * omega_stride + c];
+        }
+        double wr[3] = {w[1] * r[2] - w[2] * r[1], w[2] * r[0] - w[0] * r[2],
+                        w[0] * r[1] - w[1] * r[0]};
+        for (int c = 0; c < 3; c++) {
+            v[c] = vel[j * vel_stride + c] + wr[c];
+            p[c] = momentum * d[c] - mass * v[c];
+        }
+        double rp[3] = {r[1] * p[2] - r[2] * p[1], r[2] * p[0] - r[0] * p[2],
+                        r[0] * p[1] - r[1] * p[0]};
+        for (int c = 0; c < 3; c++) {
+            impulse[3 * j + c] += p[c];
+            moment[3 * j + c] += rp[c];
+        }
+        count[j] += 1;
+    }
+}
+
+/* Particles.compact: drop the particles dead at t (death <= t), counting them by fate; the
+   live ones stored last move into the holes, in the order of Particles.remove */
+int64_t compact(double *restrict data, int64_t stride, int64_t n, double t,
+                int64_t *restrict dead, int64_t *restrict src, int64_t *restrict counts)
+{
+    const double *death = data + DEATH_T * stride, *fate = data + FATE * stride;
+    int64_t m = 0;
+    for (int64_t i = 0; i < n; i++)
+        if (death[i] <= t) dead[m++] = i;
+    if (m == 0) return n;
+    for (int64_t a = 0; a < m; a++) counts[(int64_t)fate[dead[a]]] += 1;
+    int64_t new_n = n - m, holes = 0;
+    while (holes < m && dead[holes] < new_n) holes++;     /* dead[0, holes) are the holes */
+    int64_t b = holes, h = 0;
+    for (int64_t i = new_n; i < n && h < holes; i++) {     /* the live ones at >= new_n */
+        if (b < m && dead[b] == i) { b++; continue; }
+        src[h++] = i;
+    }
+    for (int q = 0; q < N_FIELDS; q++) {
+        double *row = data + q * stride;
+        for (int64_t a = 0; a < holes; a++) row[dead[a]] = row[src[a]];
+    }
+    return new_n;
+}
 """
 
 
 def _source() -> str:
-    names = ("OX", "OY", "OZ", "DX", "DY", "DZ", "U0", "CORE", "Q", "CORE2", "CORE_T",
-             "EMITTER", "BIRTH_T", "DEATH_T", "CHECK_T")
+    names = ("OX", "OY", "OZ", "DX", "DY", "DZ", "OD", "OO", "ONE", "U0", "CORE", "Q", "CORE2",
+             "CORE_T", "EMITTER", "BIRTH_T", "DEATH_T", "CHECK_T", "FATE", "MOMENTUM",
+             "BIRTH_STEP", "N_FIELDS", "EXPIRES", "GROUNDS")
     fields = {name: getattr(pt, name) for name in names}
     fields.update(S0=_S0, S1=_S1, U1=_U1, H2=_H2, W2=_W2, G2=_G2)
     return _SOURCE % fields
@@ -178,8 +334,18 @@ def _build() -> ctypes.CDLL:
     lib = ctypes.CDLL(library)
     i64, f64, ptr = ctypes.c_int64, ctypes.c_double, ctypes.c_void_p
     lib.cull_window.argtypes = [ptr, i64, i64, ptr, i64, i64, f64, f64, f64, f64, f64, ptr, ptr,
-                                ptr, ptr, ptr]
+                                ptr, ptr]
     lib.cull_window.restype = i64
+    lib.emit_disc.argtypes = [i64, i64, ptr, f64, f64, f64, f64, ptr, ptr]
+    lib.emit_disc.restype = None
+    lib.emit_columns.argtypes = [i64, i64, ptr, ptr, ptr, ptr, ptr, ptr, ptr, f64, f64, f64,
+                                 f64, f64, f64, f64, ptr, i64]
+    lib.emit_columns.restype = None
+    lib.compact.argtypes = [ptr, i64, i64, f64, ptr, ptr, ptr]
+    lib.absorb.argtypes = [i64, ptr, ptr, ptr, ptr, ptr, ptr, i64, i64, ptr, i64, ptr, i64, ptr,
+                           i64, ptr, ptr, ptr]
+    lib.absorb.restype = None
+    lib.compact.restype = i64
     return lib
 
 
@@ -205,42 +371,107 @@ def _address(array: np.ndarray) -> int:
     return array.__array_interface__["data"][0]
 
 
-class CompiledCull:
-    """:func:`cull.window` for the particles ``parts``, compiled (see the module docstring)."""
+def _rows(array: np.ndarray) -> np.ndarray:
+    """``array`` (n, 3) float64 with contiguous rows (any row stride): itself, or a copy."""
+    if array.dtype == np.float64 and array.strides[1] == 8:
+        return array
+    return np.ascontiguousarray(array, dtype=np.float64)
+
+
+class Kernels:
+    """The compiled twins of the numpy code, for the particles ``parts`` (their scratch buffers
+    are sized by its capacity): :meth:`window` (``cull.window``), :meth:`disc_and_directions`
+    and :meth:`particle_columns` (the steps of ``particles.emit``) and :meth:`compact`
+    (``Particles.compact``). Same arguments and results."""
 
     def __init__(self, library: ctypes.CDLL, parts: Particles) -> None:
-        self._call = library.cull_window
+        self._lib = library
         self._parts = parts
         cap = parts.capacity
         self._due = np.empty(cap, dtype=np.int64)
         self._work = np.empty((_WORK_ROWS, cap))
-        self._rows = np.empty(cap, dtype=np.int64)
-        self._s_start = np.empty(cap)
-        self._s_end = np.empty(cap)
-        self._pointers = tuple(_address(a) for a in (self._due, self._work, self._rows,
-                                                     self._s_start, self._s_end))
+        self._out_i = np.empty((2, cap), dtype=np.int64)
+        self._out_f = np.empty((8, cap))
+        self._src = np.empty(cap, dtype=np.int64)
+        self._counts = np.zeros(3, dtype=np.int64)
+        self._pointers = tuple(_address(a) for a in (self._due, self._work, self._out_i,
+                                                     self._out_f, self._src, self._counts))
         self._data = _address(parts.data)
 
-    def __call__(self, centres_m: np.ndarray, t_start_s: float, t_end_s: float,
-                 drone_speed_mps: float, radius_m: float) -> Culled:
-        """Same arguments (but the particles) and result as :func:`cull.window`; the centres
-        (n, 3) may be a view with any row stride (the fleet's step state)."""
+    def window(self, centres_m: np.ndarray, t_start_s: float, t_end_s: float,
+               drone_speed_mps: float, radius_m: float) -> Culled:
+        """:func:`cull.window` (the centres (n, 3) may be a view with any row stride, as the
+        fleet's step state)."""
         parts = self._parts
-        row_stride, col_stride = centres_m.strides
-        if col_stride != 8 or centres_m.dtype != np.float64:
-            centres_m = np.ascontiguousarray(centres_m, dtype=np.float64)
-            row_stride = centres_m.strides[0]
-        due, work, rows, s_start, s_end = self._pointers
-        count = self._call(self._data, parts.capacity, parts.n, _address(centres_m),
-                           row_stride // 8, len(centres_m), t_start_s, t_end_s, drone_speed_mps,
-                           radius_m + drone_speed_mps * (t_end_s - t_start_s), radius_m, due,
-                           work, rows, s_start, s_end)
+        centres_m = _rows(centres_m)
+        due, work, out_i, out_f = self._pointers[:4]
+        count = self._lib.cull_window(
+            self._data, parts.capacity, parts.n, _address(centres_m), centres_m.strides[0] // 8,
+            len(centres_m), t_start_s, t_end_s, drone_speed_mps,
+            radius_m + drone_speed_mps * (t_end_s - t_start_s), radius_m, due, work, out_i, out_f)
         if count == 0:
             return None
-        return self._rows[:count].copy(), self._s_start[:count].copy(), self._s_end[:count].copy()
+        rows, emitter = self._out_i[:, :count].copy()
+        f = self._out_f[:, :count].copy()
+        return Rays(rows, emitter, f[0], f[1], f[2:5], f[5:8])
+
+    def disc_and_directions(self, u: np.ndarray,
+                            c: pt.EmissionConstants) -> tuple[np.ndarray, np.ndarray]:
+        """``particles.disc_and_directions``."""
+        k, per = u.shape[1:]
+        u = np.ascontiguousarray(u, dtype=np.float64)
+        body, inv_cos = np.empty((k, 3, 2, per)), np.empty((k, per))
+        self._lib.emit_disc(k, per, _address(u), c.prop_radius_m, c.sigma, c.neg_tail, c.two_pi,
+                            _address(body), _address(inv_cos))
+        return body, inv_cos
+
+    def particle_columns(self, world: np.ndarray, inv_cos: np.ndarray, rotor_hubs_m: np.ndarray,
+                         rotor_thrust_N: np.ndarray, drone_index: np.ndarray,
+                         drone_thrust_N: np.ndarray, birth_time_s: np.ndarray, birth_step: int,
+                         c: pt.EmissionConstants) -> np.ndarray:
+        """``particles.particle_columns``."""
+        k, per = inv_cos.shape
+        arrays = [np.ascontiguousarray(a, dtype=np.float64)
+                  for a in (world, inv_cos, rotor_hubs_m, rotor_thrust_N, drone_index,
+                            drone_thrust_N, birth_time_s)]
+        new = np.empty((pt.N_FIELDS, k * per))
+        self._lib.emit_columns(k, per, *(_address(a) for a in arrays), float(birth_step),
+                               c.speed_factor, c.inv_2rhoA, c.decay, c.core_factor,
+                               c.inv_rate_s, c.lifetime_s, _address(new), k * per)
+        return new
+
+    def absorb(self, rows: np.ndarray, drone: np.ndarray, hit_m: np.ndarray, end_m: np.ndarray,
+               s_end_m: np.ndarray, centres_m: np.ndarray, vel_mps: np.ndarray,
+               omega_radps: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The impulses of the particles stored at ``rows`` absorbed by ``drone`` (k,) at
+        ``hit_m`` (3, k), their segments ending at ``end_m`` (3, k) at ``s_end_m``, summed per
+        drone: (impulse (n, 3), moment (n, 3), hits (n,)), as hits.absorbed_impulse_Ns and
+        hits.per_drone give them. The drones' centres, velocities and angular velocities
+        (n, 3) may be views with any row stride."""
+        k, n = len(rows), len(centres_m)
+        rows, drone = (np.ascontiguousarray(a, dtype=np.int64) for a in (rows, drone))
+        hit_m, end_m, s_end_m = (np.ascontiguousarray(a, dtype=np.float64)
+                                 for a in (hit_m, end_m, s_end_m))
+        rowwise = [_rows(a) for a in (centres_m, vel_mps, omega_radps)]
+        impulse, moment = np.empty((n, 3)), np.empty((n, 3))
+        count = np.empty(n, dtype=np.int64)
+        self._lib.absorb(k, _address(rows), _address(drone), _address(hit_m), _address(end_m),
+                         _address(s_end_m), self._data, self._parts.capacity, n,
+                         *(x for a in rowwise for x in (_address(a), a.strides[0] // 8)),
+                         _address(impulse), _address(moment), _address(count))
+        return impulse, moment, count
+
+    def compact(self) -> tuple[int, int]:
+        """``Particles.compact``."""
+        parts = self._parts
+        due, _, _, _, src, counts = self._pointers
+        self._counts[:] = 0
+        parts.n = self._lib.compact(self._data, parts.capacity, parts.n, parts.time_s, due, src,
+                                    counts)
+        return int(self._counts[0]), int(self._counts[1])
 
 
-def compiled_cull(parts: Particles) -> Optional[CompiledCull]:
-    """The compiled cull for ``parts``, or None if it cannot be built here."""
+def compiled_kernels(parts: Particles) -> Optional[Kernels]:
+    """The compiled kernels for ``parts``, or None if they cannot be built here."""
     library = _library()
-    return None if library is None else CompiledCull(library, parts)
+    return None if library is None else Kernels(library, parts)

@@ -39,6 +39,7 @@ removal fills the holes with the last columns (order is not kept), so it costs O
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 
@@ -184,10 +185,88 @@ class Particles:
         self.n = new_n
 
 
+class EmissionConstants(NamedTuple):
+    """The scalars of :func:`emit`, computed once (the compiled twin, native.py, uses the very
+    same floats)."""
+
+    speed_factor: float        #: u0 = speed_factor·sqrt(T·inv_2rhoA)
+    inv_2rhoA: float           #: 1/(2ρA), A = πR² (1/(kg/m))
+    decay: float               #: B
+    core_factor: float         #: s_c = B·sqrt(J·core_factor)/u0, 4/(πρ)
+    prop_radius_m: float
+    sigma: float               #: lateral spread σ of the direction's tangent
+    neg_tail: float            #: −(1 − exp(−½(tan θmax/σ)²)): truncation of the Rayleigh law
+    two_pi: float
+    inv_rate_s: float          #: 1 / emission rate
+    lifetime_s: float
+
+
+def emission_constants(params: DownwashParams, prop_radius_m: float) -> EmissionConstants:
+    rho, sigma = params.air_density_kgpm3, params.spread_sigma
+    return EmissionConstants(
+        speed_factor=params.emit_speed_factor,
+        inv_2rhoA=1.0 / (2.0 * rho * math.pi * prop_radius_m ** 2),
+        decay=params.jet_decay_constant, core_factor=4.0 / (math.pi * rho),
+        prop_radius_m=prop_radius_m, sigma=sigma,
+        neg_tail=math.expm1(-0.5 * (params.scatter_tan / sigma) ** 2),
+        two_pi=2.0 * math.pi, inv_rate_s=1.0 / params.emission_rate_hz,
+        lifetime_s=params.lifetime_s)
+
+
+def disc_and_directions(u: np.ndarray,
+                        c: EmissionConstants) -> tuple[np.ndarray, np.ndarray]:
+    """Body-frame offsets on the disc and un-normalised directions, (k, 3, 2, per): [..., 0, :]
+    the offsets, [..., 1, :] the directions (−z tilted by the tangent); and 1/cos θ (k, per),
+    from uniform draws u (4, k, per)."""
+    k, per = u.shape[1:]
+    radius = np.sqrt(u[:2])
+    radius[0] *= c.prop_radius_m                                      # uniform on the disc
+    radius[1] = c.sigma * np.sqrt(-2.0 * np.log1p(c.neg_tail * u[1]))  # truncated Rayleigh
+    angle = c.two_pi * u[2:]
+    body = np.empty((k, 3, 2, per))
+    body[:, 0] = (radius * np.cos(angle)).transpose(1, 0, 2)
+    body[:, 1] = (radius * np.sin(angle)).transpose(1, 0, 2)
+    body[:, 2] = _DISC_AND_AXIS_Z
+    return body, np.sqrt(1.0 + radius[1] * radius[1])
+
+
+def particle_columns(world: np.ndarray, inv_cos: np.ndarray, rotor_hubs_m: np.ndarray,
+                     rotor_thrust_N: np.ndarray, drone_index: np.ndarray,
+                     drone_thrust_N: np.ndarray, birth_time_s: np.ndarray, birth_step: int,
+                     c: EmissionConstants) -> np.ndarray:
+    """The state columns (N_FIELDS, k·per) of new particles from their world-frame offsets and
+    directions (k, 3, 2, per) (see :func:`emit`)."""
+    k, per = inv_cos.shape
+    # per rotor: emission speed (momentum theory), core length (the drone's jet)
+    speed0 = c.speed_factor * np.sqrt(rotor_thrust_N * c.inv_2rhoA)
+    core = c.decay * np.sqrt(drone_thrust_N * c.core_factor) / speed0
+    new = np.empty((N_FIELDS, k, per))                           # columns rotor-major
+    new[OX:OZ + 1] = (world[:, :, 0] + rotor_hubs_m[:, :, None]).transpose(1, 0, 2)
+    new[DX:DZ + 1] = (world[:, :, 1] / inv_cos[:, None, :]).transpose(1, 0, 2)
+    per_rotor_rows = new[ONE:EMITTER + 1]
+    per_rotor_rows[:, :, 0] = (np.ones(k), speed0, core, 2.0 * speed0 * core, core * core,
+                               core / speed0, drone_index)
+    per_rotor_rows[:, :, 1:] = per_rotor_rows[:, :, :1]
+    new[MOMENTUM] = (rotor_thrust_N * c.inv_rate_s)[:, None] * inv_cos
+    new = new.reshape(N_FIELDS, k * per)
+    origin, direction = new[OX:OZ + 1], new[DX:DZ + 1]
+    new[OD] = (origin * direction).sum(axis=0)
+    new[OO] = (origin * origin).sum(axis=0)
+    # where the straight path meets the ground plane (never, if it does not go down), and when
+    s_ground = np.maximum(new[OZ], 0.0) / np.maximum(-new[DZ], 1e-9)
+    t_ground = time_to_travel(s_ground, new[U0], new[CORE], new[Q])
+    new[BIRTH_T] = birth_time_s
+    new[DEATH_T] = birth_time_s + np.minimum(t_ground, c.lifetime_s)
+    new[CHECK_T] = birth_time_s
+    new[FATE] = np.where(t_ground < c.lifetime_s, GROUNDS, EXPIRES)
+    new[BIRTH_STEP] = birth_step
+    return new
+
+
 def emit(rotor_hubs_m: np.ndarray, body_rot: np.ndarray, rotor_thrust_N: np.ndarray,
          drone_index: np.ndarray, drone_thrust_N: np.ndarray, per_rotor: int,
-         birth_time_s: np.ndarray, birth_step: int, prop_radius_m: float,
-         params: DownwashParams, rng: np.random.Generator) -> np.ndarray:
+         birth_time_s: np.ndarray, birth_step: int, constants: EmissionConstants,
+         rng: np.random.Generator, compiled=None) -> np.ndarray:
     """New particles from k rotors, ``per_rotor`` each, as (N_FIELDS, k·per_rotor) columns.
 
     Parameters
@@ -204,54 +283,27 @@ def emit(rotor_hubs_m: np.ndarray, body_rot: np.ndarray, rotor_thrust_N: np.ndar
         Particles from each rotor.
     birth_time_s : (k·per_rotor,)
         Emission time of each particle (rotor-major order).
+    constants : EmissionConstants
+    compiled : native.Kernels or None
+        Compiled :func:`disc_and_directions` and :func:`particle_columns` (same numbers).
 
     Positions are uniform on the disc; the direction is −body z tilted by a lateral tangent
     whose length is Gaussian (per axis, σ = S/(2√ln2)) truncated to the scattering cone,
     sampled exactly by the inverse CDF of the truncated Rayleigh law (no rejection loop).
-    Written as few whole-array operations as possible: at a few particles per rotor, numpy's
-    per-call cost, not the arithmetic, is what the emission costs.
+    The body-frame vectors get one batched product with the rotor's drone attitude.
     """
     k, per = len(rotor_thrust_N), per_rotor
-    rho = params.air_density_kgpm3
-    # per rotor: emission speed (momentum theory), core length (the drone's jet)
-    speed0 = params.emit_speed_factor * np.sqrt(
-        rotor_thrust_N * (1.0 / (2.0 * rho * math.pi * prop_radius_m ** 2)))
-    core = params.jet_decay_constant * np.sqrt(drone_thrust_N * (4.0 / (math.pi * rho))) / speed0
-
     u = rng.random((4, k, per))
-    sigma = params.spread_sigma
-    tail = -math.expm1(-0.5 * (params.scatter_tan / sigma) ** 2)
-    radius = np.sqrt(u[:2])
-    radius[0] *= prop_radius_m                                   # uniform on the disc
-    radius[1] = sigma * np.sqrt(-2.0 * np.log1p(-tail * u[1]))   # truncated Rayleigh tangent
-    angle = (2.0 * math.pi) * u[2:]
-    # body frame, per rotor: offsets on the disc (first ``per`` columns) and un-normalised
-    # directions (last ``per``); one batched product with the rotor's drone attitude
-    body = np.empty((k, 3, 2, per))
-    body[:, 0] = (radius * np.cos(angle)).transpose(1, 0, 2)
-    body[:, 1] = (radius * np.sin(angle)).transpose(1, 0, 2)
-    body[:, 2] = _DISC_AND_AXIS_Z
+    step = compiled if compiled is not None else _NUMPY_STEPS
+    body, inv_cos = step.disc_and_directions(u, constants)
     world = (body_rot @ body.reshape(k, 3, 2 * per)).reshape(k, 3, 2, per)
-    inv_cos = np.sqrt(1.0 + radius[1] * radius[1])               # (k, per) = 1/cos θ
+    return step.particle_columns(world, inv_cos, rotor_hubs_m, rotor_thrust_N, drone_index,
+                                 drone_thrust_N, birth_time_s, birth_step, constants)
 
-    new = np.empty((N_FIELDS, k, per))                           # columns rotor-major
-    new[OX:OZ + 1] = (world[:, :, 0] + rotor_hubs_m[:, :, None]).transpose(1, 0, 2)
-    new[DX:DZ + 1] = (world[:, :, 1] / inv_cos[:, None, :]).transpose(1, 0, 2)
-    per_rotor_rows = new[ONE:EMITTER + 1]
-    per_rotor_rows[:, :, 0] = (np.ones(k), speed0, core, 2.0 * speed0 * core, core * core,
-                               core / speed0, drone_index)
-    per_rotor_rows[:, :, 1:] = per_rotor_rows[:, :, :1]
-    new[MOMENTUM] = (rotor_thrust_N * (1.0 / params.emission_rate_hz))[:, None] * inv_cos
-    new = new.reshape(N_FIELDS, k * per)
-    origin, direction = new[OX:OZ + 1], new[DX:DZ + 1]
-    new[OD] = (origin * direction).sum(axis=0)
-    new[OO] = (origin * origin).sum(axis=0)
-    # where the straight path meets the ground plane (never, if it does not go down), and when
-    s_ground = np.maximum(new[OZ], 0.0) / np.maximum(-new[DZ], 1e-9)
-    t_ground = time_to_travel(s_ground, new[U0], new[CORE], new[Q])
-    new[BIRTH_T] = birth_time_s
-    new[DEATH_T] = birth_time_s + np.minimum(t_ground, params.lifetime_s)
-    new[CHECK_T] = birth_time_s
-    new[FATE] = np.where(t_ground < params.lifetime_s, GROUNDS, EXPIRES)
-    new[BIRTH_STEP] = birth_step
-    return new
+
+class _NumpySteps:
+    disc_and_directions = staticmethod(disc_and_directions)
+    particle_columns = staticmethod(particle_columns)
+
+
+_NUMPY_STEPS = _NumpySteps()

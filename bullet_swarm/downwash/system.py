@@ -36,9 +36,9 @@ import pybullet as p
 
 from bullet_swarm.downwash import cull, hits, native
 from bullet_swarm.downwash.params import DownwashParams
-from bullet_swarm.downwash.particles import (ABSORBED, BIRTH_T, CHECK_T, CORE, CORE2, CORE_T,
-                                             DEATH_T, DX, DZ, EMITTER, FATE, MOMENTUM, OX, OZ, Q,
-                                             U0, Particles, distance_at, emit, speed_at)
+from bullet_swarm.downwash.particles import (ABSORBED, CHECK_T, CORE, DEATH_T, DX, DZ, FATE,
+                                             MOMENTUM, U0, Particles, emission_constants, emit,
+                                             speed_at)
 from bullet_swarm.quadrotor.control import quat_to_rotmat
 
 _REASONS = ("expired", "ground", "hit", "obstacle", "capped")
@@ -87,8 +87,12 @@ class ParticleSystem:
         self.params = params
         self.rng = np.random.default_rng(seed)
         self.particles = Particles(params.max_particles)
-        window = native.compiled_cull(self.particles) if compiled else None
-        self._window = window or functools.partial(cull.window, self.particles)
+        self._kernels = native.compiled_kernels(self.particles) if compiled else None
+        if self._kernels is not None:
+            self._window, self._compact = self._kernels.window, self._kernels.compact
+        else:
+            self._window = functools.partial(cull.window, self.particles)
+            self._compact = self.particles.compact
         self.dt_s = 1.0 / world.physics_hz
         self._client = world.client
         self._body_ids = list(fleet.body_ids)
@@ -97,10 +101,10 @@ class ParticleSystem:
         self._uid_to_drone[self._body_ids] = np.arange(fleet.n)
         self._body_uid = np.asarray(self._body_ids, dtype=np.int64)
         self._rotor_body = fleet.params.rotor_positions_m          # (4, 3) body frame
-        self._prop_radius_m = fleet.params.prop_radius_m
+        self._emission = emission_constants(params, fleet.params.prop_radius_m)
         self._credit = 0.0
         self._speed_bound = params.max_drone_speed_mps
-        self._prev_pos: Optional[np.ndarray] = None
+        self._prev_pos: Optional[list] = None
         self._prev_step: Optional[int] = None
         self._window_end = -1                  # step index at which the current window ends
         self._emit_end = -1
@@ -209,7 +213,7 @@ class ParticleSystem:
             emit_steps = every - step_index % every
             self._emit_end = step_index + emit_steps
             parts.time_s = t_start
-            expired, grounded = parts.compact()
+            expired, grounded = self._compact()
             self.removed["expired"] += expired
             self.removed["ground"] += grounded
             self._emit(pos, quats, step_index, t_start, emit_steps * dt)
@@ -217,13 +221,14 @@ class ParticleSystem:
         self.profile["windows"] += 1
 
         self._loads = []
-        culled = self._cull(pos, t_start, t_end)
-        if culled is None:
+        rays = self._window(pos, t_start, t_end, self._speed_bound, params.cull_radius_m)
+        if rays is None:
             return
-        impulse, count = self._hit(parts.data, pos, t_start, t_end, *culled)
+        struck = self._hit(pos, t_start, t_end, rays)
+        if struck is None:
+            return
+        impulse, count = struck
         hit = np.flatnonzero(count)
-        if len(hit) == 0:
-            return
         self._tick_impulse += impulse
         self._tick_hits += count
         self._total_impulse += impulse
@@ -252,9 +257,10 @@ class ParticleSystem:
         (what was safe for σ at the old bound is safe for σ·v_old/v_new at the new one, from
         now on: cull.py); if it did, every particle is looked at again now. v returns towards
         ``max_drone_speed_mps`` as the drones slow."""
+        pos = pos.tolist()                 # (plain floats: 8 drones cost less than numpy calls)
         if self._prev_pos is not None and step_index > self._prev_step:
-            step = pos - self._prev_pos
-            largest = math.sqrt(float((step * step).sum(axis=1).max()))
+            largest = math.sqrt(max((x - a) * (x - a) + (y - b) * (y - b) + (z - c) * (z - c)
+                                    for (x, y, z), (a, b, c) in zip(pos, self._prev_pos)))
             fastest = largest / ((step_index - self._prev_step) * self.dt_s)
             v = self._speed_bound
             if 1.5 * fastest > v:
@@ -286,42 +292,27 @@ class ParticleSystem:
         # random emission times over the period: a continuous stream, not sheets
         birth = t_start + period_s * self.rng.random(len(drone) * per_rotor)
         new = emit(hubs, rot, thrust[drone, rotor], drone, thrust.sum(axis=1)[drone],
-                   per_rotor, birth, step_index, self._prop_radius_m, self.params, self.rng)
+                   per_rotor, birth, step_index, self._emission, self.rng, self._kernels)
         self.removed["capped"] += self.particles.append(new)
         self.emitted += new.shape[1]
 
-    def _cull(self, pos: np.ndarray, t_start: float, t_end: float):
-        """Particles to ray-test in the window [t_start, t_end], and their data: (rows, cols,
-        s_start, s_end), or None (cull.py, compiled or not)."""
-        culled = self._window(pos, t_start, t_end, self._speed_bound, self.params.cull_radius_m)
-        if culled is None:
-            return None
-        rows, s_start, s_end = culled
-        return rows, self.particles.data[: DEATH_T + 1, rows], s_start, s_end
-
-    def _hit(self, d: np.ndarray, pos: np.ndarray, t_start: float, t_end: float,
-             ray: np.ndarray, cols: np.ndarray, s_start: np.ndarray,
-             s_end: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Ray tests and impulses for the culled particles (stored at ``ray``, see
-        :meth:`_cull`); applies this window's loads for its first step and keeps them for the
-        others. Returns the window's impulse (n, 3) and hits (n,) per drone. Vectors are
+    def _hit(self, pos: np.ndarray, t_start: float, t_end: float, rays: cull.Rays):
+        """Ray tests and impulses for the particles the cull found (cull.py); applies this
+        window's loads for its first step and keeps them for the others. Returns the window's
+        impulse (n, 3) and hits (n,) per drone, or None when nothing hit a drone. Vectors are
         (3, k) rows."""
-        n = self.fleet.n
-        none = (np.zeros((n, 3)), np.zeros(n, dtype=np.int64))
-        direction, origin = cols[DX:DZ + 1], cols[OX:OZ + 1]
-        a = origin + s_start * direction
-        b = origin + s_end * direction
+        d, n, emitter = self.particles.data, self.fleet.n, rays.emitter
         t_ray = time.process_time()
-        emitter = cols[EMITTER].astype(np.int64)
-        uid, hit_pos = hits.cast(a, b, self._body_uid[emitter], pos[emitter].T,
-                                 self.params.cull_radius_m, self._client, self.params.ray_threads)
+        uid, hit_pos = hits.cast(rays.start_m, rays.end_m, self._body_uid[emitter],
+                                 pos[emitter].T, self.params.cull_radius_m, self._client,
+                                 self.params.ray_threads)
         self.profile["ray_s"] += time.process_time() - t_ray
-        self.profile["rays"] += len(ray)
+        self.profile["rays"] += len(uid)
         struck = np.flatnonzero(uid >= 0)
         if len(struck) == 0:
-            return none
+            return None
         # absorbed by whatever it strikes first: dead from now on, never looked at again
-        d[DEATH_T:FATE + 1, ray[struck]] = _ABSORBED_ROWS
+        d[DEATH_T:FATE + 1, rays.rows[struck]] = _ABSORBED_ROWS
         uid = uid[struck]
         drone = self._uid_to_drone.take(uid, mode="clip")
         on = np.flatnonzero(drone >= 0)
@@ -330,18 +321,21 @@ class ParticleSystem:
         self.removed["ground"] += on_ground
         self.removed["obstacle"] += len(uid) - len(on) - on_ground
         if len(on) == 0:
-            return none
+            return None
         keep = struck[on]
-        j, x, sub = drone[on], hit_pos[:, keep], cols[:, keep]
-        direction = sub[DX:DZ + 1]
-        momentum = d[MOMENTUM, ray[keep]]
-        # the distance travelled at the hit point gives the particle's speed and mass there
-        s_hit = s_end[keep] - ((b[:, keep] - x) * direction).sum(axis=0)
-        mass = momentum / speed_at(s_hit, sub[U0], sub[CORE])
-        vel, omega = self._twists(j)
-        lever = x - pos[j].T
-        impulse = hits.absorbed_impulse_Ns(momentum, direction, mass, lever, vel, omega)
-        window_impulse, moment, count = hits.per_drone(j, impulse, lever, n)
+        j, x, row = drone[on], hit_pos[:, keep], rays.rows[keep]
+        if self._kernels is not None and self._twist is not None:
+            window_impulse, moment, count = self._kernels.absorb(
+                row, j, x, rays.end_m[:, keep], rays.s_end_m[keep], pos, *self._twist)
+        else:
+            direction, momentum = d[DX:DZ + 1, row], d[MOMENTUM, row]
+            # the distance travelled at the hit point gives the particle's speed and mass
+            s_hit = rays.s_end_m[keep] - ((rays.end_m[:, keep] - x) * direction).sum(axis=0)
+            mass = momentum / speed_at(s_hit, d[U0, row], d[CORE, row])
+            vel, omega = self._twists(j)
+            lever = x - pos[j].T
+            impulse = hits.absorbed_impulse_Ns(momentum, direction, mass, lever, vel, omega)
+            window_impulse, moment, count = hits.per_drone(j, impulse, lever, n)
         self._loads = hits.apply_loads(self._body_ids, window_impulse, moment, count, pos,
                                        t_end - t_start, self._client)
         return window_impulse, count
