@@ -39,8 +39,8 @@ _FLAGS = ["-O3", "-fno-math-errno", "-fno-trapping-math", "-ffp-contract=off", "
           "-fPIC"]
 
 #: Scratch rows after the gathered fields 0..DEATH_T.
-_S0, _S1, _U1, _H2, _W2, _G2 = range(pt.DEATH_T + 1, pt.DEATH_T + 7)
-_WORK_ROWS = pt.DEATH_T + 7
+_S0, _S1, _U1, _H2, _W2, _G2, _WAKE = range(pt.DEATH_T + 1, pt.DEATH_T + 8)
+_WORK_ROWS = pt.DEATH_T + 8
 
 _SOURCE = r"""
 #include <math.h>
@@ -51,10 +51,10 @@ enum {OX = %(OX)d, OY = %(OY)d, OZ = %(OZ)d, DX = %(DX)d, DY = %(DY)d, DZ = %(DZ
       CORE2 = %(CORE2)d, CORE_T = %(CORE_T)d, EMITTER = %(EMITTER)d, BIRTH_T = %(BIRTH_T)d,
       DEATH_T = %(DEATH_T)d, CHECK_T = %(CHECK_T)d, FATE = %(FATE)d, MOMENTUM = %(MOMENTUM)d,
       BIRTH_STEP = %(BIRTH_STEP)d, N_FIELDS = %(N_FIELDS)d,
-      S0 = %(S0)d, S1 = %(S1)d, U1 = %(U1)d, H2 = %(H2)d, W2 = %(W2)d, G2 = %(G2)d};
-static const double EXPIRES = %(EXPIRES)r, GROUNDS = %(GROUNDS)r;
-static const int GATHERED[] = {OX, OY, OZ, DX, DY, DZ, U0, CORE, Q, CORE2, CORE_T, EMITTER,
-                               BIRTH_T, DEATH_T};
+      S0 = %(S0)d, S1 = %(S1)d, U1 = %(U1)d, H2 = %(H2)d, W2 = %(W2)d, G2 = %(G2)d,
+      WAKE = %(WAKE)d};
+static const double EXPIRES = %(EXPIRES)r, GROUNDS = %(GROUNDS)r, ABSORBED = %(ABSORBED)r;
+static const int GATHERED[] = {OX, OY, OZ, DX, DY, DZ, U0, CORE, EMITTER, BIRTH_T, DEATH_T};
 
 /* particles.distance_at, same operations in the same order */
 static double distance_at(double age, double u0, double core, double q, double core2,
@@ -101,19 +101,22 @@ int64_t cull_window(double *restrict data, int64_t stride, int64_t n,
 {
     double *restrict check = data + CHECK_T * stride;
     int64_t k = 0;
-    for (int64_t i = 0; i < n; i++)
-        if (check[i] <= t1) due[k++] = i;
+    for (int64_t i = 0; i < n; i++) {          /* branch-free: ~1 in 5 is due, at random */
+        due[k] = i;
+        k += check[i] <= t1;
+    }
     if (k == 0) return 0;
     for (unsigned f = 0; f < sizeof GATHERED / sizeof GATHERED[0]; f++) {
         const double *restrict src = data + GATHERED[f] * stride;
         double *restrict dst = work + GATHERED[f] * stride;
         for (int64_t a = 0; a < k; a++) dst[a] = src[due[a]];
     }
-    double *w[G2 + 1];
-    for (int f = 0; f <= G2; f++) w[f] = work + f * stride;
+    double *w[WAKE + 1];
+    for (int f = 0; f <= WAKE; f++) w[f] = work + f * stride;
     for (int64_t a = 0; a < k; a++) {
-        double u0 = w[U0][a], core = w[CORE][a], q = w[Q][a], c2 = w[CORE2][a];
-        double ct = w[CORE_T][a], birth = w[BIRTH_T][a];
+        /* Q, CORE2, CORE_T as emission computes them (the same floats; fewer rows to read) */
+        double u0 = w[U0][a], core = w[CORE][a], q = 2.0 * u0 * core, c2 = core * core;
+        double ct = core / u0, birth = w[BIRTH_T][a];
         double s = distance_at(t1 - birth, u0, core, q, c2, ct);
         w[S1][a] = s;
         w[S0][a] = distance_at(t0 - birth, u0, core, q, c2, ct);
@@ -129,16 +132,20 @@ int64_t cull_window(double *restrict data, int64_t stride, int64_t n,
               w[EMITTER], w[S0], w[S1], w[H2], w[W2], w[G2]);
     }
     double inv_v = 1.0 / v, r2 = radius * radius;
+    double *restrict wake = w[WAKE];
+    const double *restrict h2 = w[H2], *restrict w2 = w[W2], *restrict speed = w[U1];
+    const double *restrict death = w[DEATH_T];
+    for (int64_t a = 0; a < k; a++) {
+        double slow = (sqrt(h2[a] > 0.0 ? h2[a] : 0.0) - margin) * inv_v;
+        double fast = (sqrt(w2[a] > 0.0 ? w2[a] : 0.0) - margin) / (speed[a] + v);
+        double delay = slow > fast ? slow : fast;
+        double t = t1 + (delay > 0.0 ? delay : 0.0);
+        wake[a] = t < death[a] ? t : INFINITY;
+    }
     int64_t m = 0;
     for (int64_t a = 0; a < k; a++) {
-        double h2 = w[H2][a] > 0.0 ? w[H2][a] : 0.0, w2 = w[W2][a] > 0.0 ? w[W2][a] : 0.0;
-        double slow = (sqrt(h2) - margin) * inv_v;
-        double fast = (sqrt(w2) - margin) / (w[U1][a] + v);
-        double delay = slow > fast ? slow : fast;
-        double wake = t1 + (delay > 0.0 ? delay : 0.0);
-        double death = w[DEATH_T][a];
-        check[due[a]] = wake < death ? wake : INFINITY;
-        if (w[G2][a] <= r2 && death > t0) {
+        check[due[a]] = wake[a];
+        if (w[G2][a] <= r2 && death[a] > t0) {
             double s0 = w[S0][a], s1 = w[S1][a];
             out_i[m] = due[a];
             out_i[stride + m] = (int64_t)w[EMITTER][a];
@@ -227,27 +234,40 @@ void emit_columns(int64_t k, int64_t per, const double *restrict world,
     }
 }
 
-/* the impulses of k absorbed particles and their sums per drone, as system.py computes them
-   with hits.absorbed_impulse_Ns and hits.per_drone: particle rows, drones hit, hit points and
-   segment ends (3 rows of stride k), distances at the segment ends; drone centres, velocities
-   and angular velocities (rows of the given strides); out: impulse (n, 3), moment (n, 3),
-   hits (n) (zeroed first) */
-void absorb(int64_t k, const int64_t *restrict rows, const int64_t *restrict drone,
-            const double *restrict hit, const double *restrict end, const double *restrict s_end,
-            const double *restrict data, int64_t stride, int64_t n_drones,
-            const double *restrict centres, int64_t centre_stride, const double *restrict vel,
-            int64_t vel_stride, const double *restrict omega, int64_t omega_stride,
-            double *restrict impulse, double *restrict moment, int64_t *restrict count)
+/* the rays' outcome, as system.py computes it in numpy (hits.absorbed_impulse_Ns and
+   hits.per_drone): for each ray a (storage order) that struck a body (uid >= 0) the particle
+   at rows[a] is absorbed (DEATH_T, CHECK_T, FATE := -inf, inf, ABSORBED); if the body is a
+   drone (drone_of[uid] >= 0) its impulse at the hit point (k rows of 3) is summed into that
+   drone's impulse and moment (n, 3) and hits (n). tally: drone hits, ground, other bodies. */
+void absorb(int64_t k, const int64_t *restrict uid, const double *restrict hit,
+            const int64_t *restrict rows, const double *restrict end,
+            const double *restrict s_end, const int64_t *restrict drone_of, int64_t n_uids,
+            int64_t ground, double *restrict data, int64_t stride, int64_t n_drones,
+            const double *restrict centres, const double *restrict vel,
+            const double *restrict omega, double *restrict impulse, double *restrict moment,
+            int64_t *restrict count, int64_t *restrict tally)
 {
     for (int64_t j = 0; j < 3 * n_drones; j++) impulse[j] = moment[j] = 0.0;
     for (int64_t j = 0; j < n_drones; j++) count[j] = 0;
+    tally[0] = tally[1] = tally[2] = 0;
     for (int64_t a = 0; a < k; a++) {
-        int64_t row = rows[a], j = drone[a];
+        if (uid[a] < 0) continue;
+        int64_t row = rows[a];
+        data[DEATH_T * stride + row] = -INFINITY;
+        data[CHECK_T * stride + row] = INFINITY;
+        data[FATE * stride + row] = ABSORBED;
+        int64_t j = uid[a] < n_uids ? drone_of[uid[a]] : -1;
+        if (j < 0) {
+            tally[uid[a] == ground ? 1 : 2] += 1;
+            continue;
+        }
+        tally[0] += 1;
         double d[3], x[3], r[3], w[3], v[3], p[3];
         for (int c = 0; c < 3; c++) {
             d[c] = data[(DX + c) * stride + row];
-            x[c] = hit[c * k + a];
+            x[c] = hit[3 * a + c];
         }
+        /* the distance travelled at the hit point gives the particle's speed and mass there */
         double back = (end[a] - x[0]) * d[0] + (end[k + a] - x[1]) * d[1];
         back = back + (end[2 * k + a] - x[2]) * d[2];
         double s_hit = s_end[a] - back;
@@ -255,13 +275,13 @@ void absorb(int64_t k, const int64_t *restrict rows, const int64_t *restrict dro
         double ratio = core / (s_hit > 1e-12 ? s_hit : 1e-12);          /* speed_at */
         double mass = momentum / (data[U0 * stride + row] * (ratio < 1.0 ? ratio : 1.0));
         for (int c = 0; c < 3; c++) {
-            r[c] = x[c] - centres[j * centre_stride + c];
-            w[c] = omega[j * omega_stride + c];
+            r[c] = x[c] - centres[3 * j + c];
+            w[c] = omega[3 * j + c];
         }
         double wr[3] = {w[1] * r[2] - w[2] * r[1], w[2] * r[0] - w[0] * r[2],
                         w[0] * r[1] - w[1] * r[0]};
         for (int c = 0; c < 3; c++) {
-            v[c] = vel[j * vel_stride + c] + wr[c];
+            v[c] = vel[3 * j + c] + wr[c];
             p[c] = momentum * d[c] - mass * v[c];
         }
         double rp[3] = {r[1] * p[2] - r[2] * p[1], r[2] * p[0] - r[0] * p[2],
@@ -304,9 +324,9 @@ int64_t compact(double *restrict data, int64_t stride, int64_t n, double t,
 def _source() -> str:
     names = ("OX", "OY", "OZ", "DX", "DY", "DZ", "OD", "OO", "ONE", "U0", "CORE", "Q", "CORE2",
              "CORE_T", "EMITTER", "BIRTH_T", "DEATH_T", "CHECK_T", "FATE", "MOMENTUM",
-             "BIRTH_STEP", "N_FIELDS", "EXPIRES", "GROUNDS")
+             "BIRTH_STEP", "N_FIELDS", "EXPIRES", "GROUNDS", "ABSORBED")
     fields = {name: getattr(pt, name) for name in names}
-    fields.update(S0=_S0, S1=_S1, U1=_U1, H2=_H2, W2=_W2, G2=_G2)
+    fields.update(S0=_S0, S1=_S1, U1=_U1, H2=_H2, W2=_W2, G2=_G2, WAKE=_WAKE)
     return _SOURCE % fields
 
 
@@ -342,8 +362,8 @@ def _build() -> ctypes.CDLL:
                                  f64, f64, f64, f64, ptr, i64]
     lib.emit_columns.restype = None
     lib.compact.argtypes = [ptr, i64, i64, f64, ptr, ptr, ptr]
-    lib.absorb.argtypes = [i64, ptr, ptr, ptr, ptr, ptr, ptr, i64, i64, ptr, i64, ptr, i64, ptr,
-                           i64, ptr, ptr, ptr]
+    lib.absorb.argtypes = [i64, ptr, ptr, ptr, ptr, ptr, ptr, i64, i64, ptr, i64, i64, ptr,
+                           ptr, ptr, ptr, ptr, ptr, ptr]
     lib.absorb.restype = None
     lib.compact.restype = i64
     return lib
@@ -367,14 +387,19 @@ def _library() -> Optional[ctypes.CDLL]:
     return _LIBRARY
 
 
+_addressof, _char_buffer = ctypes.addressof, ctypes.c_char.from_buffer
+
+
 def _address(array: np.ndarray) -> int:
-    return array.__array_interface__["data"][0]
+    """Address of a C-contiguous array's data (~0.6 µs; ``__array_interface__`` costs ~3)."""
+    try:
+        return _addressof(_char_buffer(array))
+    except (TypeError, ValueError):              # read-only
+        return array.__array_interface__["data"][0]
 
 
 def _rows(array: np.ndarray) -> np.ndarray:
-    """``array`` (n, 3) float64 with contiguous rows (any row stride): itself, or a copy."""
-    if array.dtype == np.float64 and array.strides[1] == 8:
-        return array
+    """``array`` (n, 3) as a C-contiguous float64 array (itself, or a copy of a view)."""
     return np.ascontiguousarray(array, dtype=np.float64)
 
 
@@ -440,26 +465,29 @@ class Kernels:
                                c.inv_rate_s, c.lifetime_s, _address(new), k * per)
         return new
 
-    def absorb(self, rows: np.ndarray, drone: np.ndarray, hit_m: np.ndarray, end_m: np.ndarray,
-               s_end_m: np.ndarray, centres_m: np.ndarray, vel_mps: np.ndarray,
-               omega_radps: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The impulses of the particles stored at ``rows`` absorbed by ``drone`` (k,) at
-        ``hit_m`` (3, k), their segments ending at ``end_m`` (3, k) at ``s_end_m``, summed per
-        drone: (impulse (n, 3), moment (n, 3), hits (n,)), as hits.absorbed_impulse_Ns and
-        hits.per_drone give them. The drones' centres, velocities and angular velocities
-        (n, 3) may be views with any row stride."""
-        k, n = len(rows), len(centres_m)
-        rows, drone = (np.ascontiguousarray(a, dtype=np.int64) for a in (rows, drone))
-        hit_m, end_m, s_end_m = (np.ascontiguousarray(a, dtype=np.float64)
-                                 for a in (hit_m, end_m, s_end_m))
-        rowwise = [_rows(a) for a in (centres_m, vel_mps, omega_radps)]
+    def absorb(self, uid: np.ndarray, hit_m: np.ndarray, rays: Rays, drone_of: np.ndarray,
+               ground_uid: int, centres_m: np.ndarray, vel_mps: np.ndarray,
+               omega_radps: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The rays' outcome (body ``uid`` (k,), −1 for none, at ``hit_m`` (3, k)): marks the
+        particles that struck a body absorbed and returns their impulses summed per drone
+        (impulse (n, 3), moment (n, 3), hits (n,)) and how many struck a drone, the ground
+        and other bodies (3,), as system.py computes them in numpy. ``drone_of`` maps a body
+        uid to its drone (−1: not a drone); the drones' centres, velocities and angular
+        velocities are (n, 3)."""
+        k, n = len(uid), len(centres_m)
+        uid = np.ascontiguousarray(uid, dtype=np.int64)
+        hit_rows = np.ascontiguousarray(hit_m.T, dtype=np.float64)
+        state = [_rows(a) for a in (centres_m, vel_mps, omega_radps)]
         impulse, moment = np.empty((n, 3)), np.empty((n, 3))
-        count = np.empty(n, dtype=np.int64)
-        self._lib.absorb(k, _address(rows), _address(drone), _address(hit_m), _address(end_m),
-                         _address(s_end_m), self._data, self._parts.capacity, n,
-                         *(x for a in rowwise for x in (_address(a), a.strides[0] // 8)),
-                         _address(impulse), _address(moment), _address(count))
-        return impulse, moment, count
+        count, tally = np.empty(n, dtype=np.int64), np.empty(3, dtype=np.int64)
+        rows, end, s_end = (np.ascontiguousarray(a) for a in (rays.rows, rays.end_m,
+                                                              rays.s_end_m))
+        self._lib.absorb(k, _address(uid), _address(hit_rows), _address(rows), _address(end),
+                         _address(s_end), _address(drone_of),
+                         len(drone_of), ground_uid, self._data, self._parts.capacity, n,
+                         *(_address(a) for a in state), _address(impulse), _address(moment),
+                         _address(count), _address(tally))
+        return impulse, moment, count, tally
 
     def compact(self) -> tuple[int, int]:
         """``Particles.compact``."""

@@ -308,26 +308,31 @@ class ParticleSystem:
                                  self.params.ray_threads)
         self.profile["ray_s"] += time.process_time() - t_ray
         self.profile["rays"] += len(uid)
-        struck = np.flatnonzero(uid >= 0)
-        if len(struck) == 0:
-            return None
-        # absorbed by whatever it strikes first: dead from now on, never looked at again
-        d[DEATH_T:FATE + 1, rays.rows[struck]] = _ABSORBED_ROWS
-        uid = uid[struck]
-        drone = self._uid_to_drone.take(uid, mode="clip")
-        on = np.flatnonzero(drone >= 0)
-        on_ground = int(np.count_nonzero(uid == self.world.ground_id))
-        self.removed["hit"] += len(on)
-        self.removed["ground"] += on_ground
-        self.removed["obstacle"] += len(uid) - len(on) - on_ground
-        if len(on) == 0:
-            return None
-        keep = struck[on]
-        j, x, row = drone[on], hit_pos[:, keep], rays.rows[keep]
         if self._kernels is not None and self._twist is not None:
-            window_impulse, moment, count = self._kernels.absorb(
-                row, j, x, rays.end_m[:, keep], rays.s_end_m[keep], pos, *self._twist)
+            window_impulse, moment, count, tally = self._kernels.absorb(
+                uid, hit_pos, rays, self._uid_to_drone, self.world.ground_id, pos, *self._twist)
+            self.removed["hit"] += int(tally[0])
+            self.removed["ground"] += int(tally[1])
+            self.removed["obstacle"] += int(tally[2])
+            if tally[0] == 0:
+                return None
         else:
+            struck = np.flatnonzero(uid >= 0)
+            if len(struck) == 0:
+                return None
+            # absorbed by whatever it strikes first: dead from now on, never looked at again
+            d[DEATH_T:FATE + 1, rays.rows[struck]] = _ABSORBED_ROWS
+            uid = uid[struck]
+            drone = self._uid_to_drone.take(uid, mode="clip")
+            on = np.flatnonzero(drone >= 0)
+            on_ground = int(np.count_nonzero(uid == self.world.ground_id))
+            self.removed["hit"] += len(on)
+            self.removed["ground"] += on_ground
+            self.removed["obstacle"] += len(uid) - len(on) - on_ground
+            if len(on) == 0:
+                return None
+            keep = struck[on]
+            j, x, row = drone[on], hit_pos[:, keep], rays.rows[keep]
             direction, momentum = d[DX:DZ + 1, row], d[MOMENTUM, row]
             # the distance travelled at the hit point gives the particle's speed and mass
             s_hit = rays.s_end_m[keep] - ((rays.end_m[:, keep] - x) * direction).sum(axis=0)
