@@ -9,7 +9,7 @@ import numpy as np
 import pybullet as p
 import pytest
 
-from bullet_swarm.downwash import DownwashParams, ParticleSystem
+from bullet_swarm.downwash import DownwashParams, Particles, ParticleSystem
 from bullet_swarm.downwash.particles import BIRTH_STEP, BIRTH_T, CHECK_T
 from bullet_swarm.quadrotor import CrazyflieParams, QuadrotorFleet
 from bullet_swarm.quadrotor.control import quat_to_rotmat
@@ -259,6 +259,37 @@ def test_the_compiled_cull_computes_what_the_numpy_one_does(world):
         np.testing.assert_array_equal(x, y)
     np.testing.assert_allclose(parts.field(CHECK_T), wake_numpy, rtol=1e-12, atol=0.0)
     assert np.count_nonzero(wake_numpy != before[CHECK_T, : parts.n]) > 100   # looked at
+
+
+def _stacked_flight(compiled: bool):
+    """Four pairs 0.3 m apart vertically, one moving sideways, 0.4 s: hits in every window."""
+    with World(physics_hz=240.0) as w:
+        base = np.array([[x, 0.0, 1.0] for x in (0.0, 1.0, 2.0, 3.0)])
+        start = np.vstack([base + [0.0, 0.0, 0.3], base + [0.02, -0.01, 0.0]])
+        fleet, system = make(w, start, compiled=compiled)
+        setpoints = start.copy()
+        for tick in range(8):
+            setpoints[7, 0] = 3.0 + 0.05 * tick
+            hold_step(fleet, setpoints)
+        parts = system.particles
+        return (system.totals(), dict(system.removed), parts.data[:, : parts.n].copy(),
+                fleet.state()[0])
+
+
+def test_compiled_and_numpy_particle_systems_fly_the_same():
+    """The compiled kernels (native.py: cull, emission, compaction, the rays' outcome) against
+    the numpy code they stand for, over a flight with hits in every window: the same hits,
+    impulses, removals, particle state (in the same storage order) and drone positions."""
+    from bullet_swarm.downwash import native
+    if native.compiled_kernels(Particles(1)) is None:
+        pytest.skip("no C compiler")
+    fast, reference = _stacked_flight(True), _stacked_flight(False)
+    assert fast[0]["hits"].sum() > 200
+    np.testing.assert_array_equal(fast[0]["hits"], reference[0]["hits"])
+    np.testing.assert_allclose(fast[0]["impulse_Ns"], reference[0]["impulse_Ns"], rtol=1e-12)
+    assert fast[1] == reference[1]
+    np.testing.assert_allclose(fast[2], reference[2], rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(fast[3], reference[3], rtol=1e-12)
 
 
 # ----- removal -----
