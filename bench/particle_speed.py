@@ -12,11 +12,12 @@ For each: particles alive (and stored: plus a batch waiting to be born and the d
 removal), the CPU time of the particle hook per physics step (all of it, and the ray tests
 alone), rays cast and hits per step, and the real-time factor of physics + inner loop with
 and without particles, in CPU time (process_time: on a shared machine, wall time also counts
-the other processes). Speed is never a pass/fail test (tests/test_downwash.py checks the
-physics); this prints a table.
+the other processes). "kernels": the compiled ones (downwash/native.py) or, with --numpy,
+the numpy code they stand for (the same hits). Speed is never a pass/fail test
+(tests/test_downwash.py checks the physics); this prints a table.
 
     /tmp/venv/bin/python bench/particle_speed.py [--sim-s 4] [--rates 250 500 1000]
-        [--periods 4:8 1:1]
+        [--periods 4:8 1:1] [--numpy]
 """
 
 from __future__ import annotations
@@ -47,13 +48,13 @@ def layout(name: str) -> np.ndarray:
 
 
 def run(positions: np.ndarray, sim_s: float, params: DownwashParams | None,
-        warmup_s: float = 0.6) -> dict:
+        warmup_s: float = 0.6, compiled: bool = True) -> dict:
     """Hover at ``positions`` (PD hold at the control period); time the particle system."""
     with World(physics_hz=240.0) as world:
         fleet = QuadrotorFleet(world, positions, agent_colors(len(positions)))
         system = None
         if params is not None:
-            system = ParticleSystem(world, fleet, params, seed=0)
+            system = ParticleSystem(world, fleet, params, seed=0, compiled=compiled)
             system.install()
 
         def hold() -> None:
@@ -94,13 +95,16 @@ def main() -> None:
     parser.add_argument("--periods", nargs="+", default=["4:8", "1:1"],
                         help="update_period_steps:emission_period_steps pairs (the first is "
                              "run at every rate, the others at the default rate)")
+    parser.add_argument("--numpy", action="store_true",
+                        help="the numpy code instead of the compiled kernels")
     args = parser.parse_args()
     default = DownwashParams()
+    kernels = "numpy" if args.numpy else "compiled"
     periods = [tuple(int(v) for v in item.split(":")) for item in args.periods]
-    print("| layout | rate /s/rotor | window:emission steps | particles alive (stored) "
+    print("| layout | kernels | rate /s/rotor | window:emission steps | particles alive (stored) "
           "| CPU per physics step | of which ray tests | rays per step | hits per step "
           "| real-time factor, CPU (without particles) |")
-    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|")
+    print("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|")
     for name in args.layouts:
         positions = layout(name)
         bare = run(positions, args.sim_s, None)["rtf_cpu"]
@@ -109,8 +113,8 @@ def main() -> None:
         for rate, (window, emission) in runs:
             params = DownwashParams(emission_rate_hz=rate, update_period_steps=window,
                                     emission_period_steps=emission)
-            res = run(positions, args.sim_s, params)
-            print(f"| {name} | {rate:.0f} | {window}:{emission} | {res['alive']:.0f} "
+            res = run(positions, args.sim_s, params, compiled=not args.numpy)
+            print(f"| {name} | {kernels} | {rate:.0f} | {window}:{emission} | {res['alive']:.0f} "
                   f"({res['stored']:.0f}) | {res['update_us']:.0f} µs | {res['ray_us']:.0f} µs "
                   f"| {res['rays']:.1f} | {res['hits']:.1f} "
                   f"| {res['rtf_cpu']:.1f}x ({bare:.1f}x) |", flush=True)

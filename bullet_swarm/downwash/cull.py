@@ -17,8 +17,8 @@ read at that window's start, at most σ after this window's start). So their dis
 least max(h − v·σ, |c − x₁| − (u + v)·σ), with h the distance from c to the half-line ahead of
 x₁ (the perpendicular distance if the drone is ahead, along > s₁, else |c − x₁|). It cannot
 come within the cull radius r before σ = max((h − R)/v, (|c − x₁| − R)/(u + v)), R = r + v·W
-(the former schedule's margin of one window W of drone motion). Over the drones other than the
-emitter, the particle sleeps for
+(a margin of one window W of drone motion). Over the drones other than the emitter, the
+particle sleeps for
 
     σ* = max((min h − R)/v, (min |c − x₁| − R)/(u + v))
 
@@ -29,8 +29,8 @@ that pass beside a drone or leave it behind are looked at rarely, or never again
 
 **The window's test** (exact). The particle's swept segment over the window, s ∈ [s₀, s₁],
 passes within r of a drone iff perp² + (along − clip(along, s₀, s₁))² ≤ r²; it can only if
-|c − x₁| ≤ r + (s₁ − s₀), and s₁ − s₀ ≤ u0·W, which selects the few particles tested exactly.
-Those that pass get a ray test (hits.py).
+|c − x₁| ≤ r + (s₁ − s₀), and s₁ − s₀ is at most W times the speed at s ≥ s₁ − u0·W, which
+selects the few particles tested exactly. Those that pass get a ray test (hits.py).
 
 :func:`window` does a window's work in numpy; native.py compiles the same computation (one
 call instead of ~60 numpy calls, each ~2 µs here) and is used when a C compiler is found.

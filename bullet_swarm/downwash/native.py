@@ -1,22 +1,33 @@
-"""The window's cull (cull.py) compiled from C with the system compiler, called through ctypes.
+"""The particle system's hot paths compiled from C with the system compiler, called through
+ctypes, with the numpy code they stand for kept as the reference (and the fallback).
 
-Owns the C source, its build (once per source and flags, cached in the temporary directory like
-CasADi's JIT files for quadrotor/kernel.py) and :class:`CompiledCull`, which does what
-:func:`cull.window` does on the same particle state: one call per window instead of ~60 numpy
-calls, each ~2 µs on this kind of machine whatever its size. :func:`compiled_cull` returns None
-(after one warning) when no C compiler works; the system then uses the numpy version.
+Why: after PyBullet has run, a numpy call costs 2–5 µs here whatever its size, and a window's
+cull, an emission, a compaction and the rays' outcome are each tens of such calls on a few
+hundred numbers. Compiled, each is one call (the paper layout: 296 → 94 µs of particle work per
+physics step, bench/particle_speed.py). As quadrotor/kernel.py does for the inner loop.
 
-Same numbers: the distances travelled (which become the rays' end points) are computed with
-the operations of ``particles.distance_at`` in the same order, compiled without contraction
-into fused multiply-adds (``-ffp-contract=off``) or value-changing optimisations, so they are
-the numpy ones bit for bit. The drones' geometry relative to each line is computed directly
-(c − o, then the dot products) where numpy uses a matrix product: wake-up times agree to
-rounding, and a rounding difference can only move a particle exactly on the cull sphere in or
-out of the ray tests, ~1 cm outside the drone's collision shapes. tests/test_downwash.py
-checks both against each other.
+Owns the C source, its build (once per source and flags, cached in the temporary directory as
+CasADi's JIT files are) and :class:`Kernels`, the compiled twins for one ``Particles`` state:
 
-The loops run a field at a time over the particles due (gathered first): one stream through
-memory each, and the loop over particle–drone pairs is vectorised.
+* ``window``: :func:`cull.window` (scan, look, reschedule, the window's exact test);
+* ``disc_and_directions``, ``particle_columns``: the steps of :func:`particles.emit` before and
+  after the attitude product, which stays numpy's (the random draws are numpy's too);
+* ``compact``: ``Particles.compact``, the survivors moved in the same order;
+* ``absorb``: the rays' outcome as system.py computes it with hits.absorbed_impulse_Ns and
+  hits.per_drone (absorption, the impulses summed per drone in storage order).
+
+:func:`compiled_kernels` returns None (after one warning) when no C compiler works; the system
+then runs the numpy code.
+
+Same numbers: the C does the numpy operations in the same order, compiled without contraction
+into fused multiply-adds (``-ffp-contract=off``) or value-changing optimisations, and calls the
+libm functions numpy calls here, so particles, ray end points and impulses are numpy's bit for
+bit. Only the drones' geometry relative to each particle's line is computed differently
+(c − o, then dot products, where numpy uses a matrix product): wake-up times agree to rounding,
+and a rounding difference could only move a particle lying exactly on the cull sphere, ~1 cm
+outside the collision shapes, in or out of the ray tests. tests/test_downwash.py checks the two
+against each other. Loops run a field at a time over the particles due (gathered first), and
+the loop over particle–drone pairs is vectorised.
 """
 
 from __future__ import annotations

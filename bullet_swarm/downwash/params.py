@@ -42,7 +42,8 @@ class DownwashParams:
     noise: a drone held 0.3 m below another takes 4.3 hits per physics step and its downward
     force varies by 21 % (standard deviation) from one 4-step window to the next; a free drone
     sinking into the wake wobbles by ≈ 10° (3.5° at 2000/s; docs/downwash.md). The cost
-    grows with it (bench/particle_speed.py: 8 drones, ≈ 0.3 ms per physics step)."""
+    grows with it (bench/particle_speed.py, 8 drones hovering in the paper layout: 80 µs per
+    physics step at 250/s, 96 at 430, 148 at 1000)."""
     lifetime_s: float = 0.7
     """Age at which a particle is dropped. CoppeliaSim uses 0.5 s, but its particles never slow
     down; ours slow as the jet does and travel s = sqrt(2·u0·s_c·t − s_c²) = 2.0 m below a
@@ -61,10 +62,11 @@ class DownwashParams:
     poses at its start, and its hits' impulses act as constant forces F = Δp/window over the
     window's steps. The impulses are exact; only their timing is resolved to the window:
     16.7 ms at 240 Hz, the motors' time constants (12.5 ms up, 25 ms down) and less than half
-    a particle's transit to a drone 0.3 m below (37 ms). The cost of a window is mostly a
-    fixed ~60 numpy calls (µs each, more after PyBullet has run), so it is the lever on speed:
-    bench/particle_speed.py measures 1.5× less CPU per physics step at 4 than at 2. 1: every
-    physics step, as the momentum-transfer model is usually written."""
+    a particle's transit to a drone 0.3 m below (37 ms). The cost of a window is mostly fixed
+    (one compiled cull over the particles due, one ray batch, some twenty numpy calls), so it
+    is the lever on speed: bench/particle_speed.py measures 1.4× less CPU per physics step at
+    4 than at 2, 3.5× less than at 1 (paper layout). 1: every physics step, as the
+    momentum-transfer model is usually written."""
     emission_period_steps: int = 8
     """Emission runs every this many physics steps (a multiple of ``update_period_steps``), for
     the whole period at once: the particles get birth times spread over the period (they wait
@@ -90,18 +92,20 @@ class DownwashParams:
 
     # --- hits ---
     cull_radius_m: float = 0.075
-    """Bounding sphere of a drone for the numpy cull before the ray tests: the farthest point of
+    """Bounding sphere of a drone for the cull before the ray tests: the farthest point of
     the Crazyflie's collision shape is 0.064 m from its centre of mass (rotor tip), plus 11 mm
     for the drone's own motion during one physics step (2.6 m/s)."""
     max_drone_speed_mps: float = 2.0
-    """Floor of the drone-speed bound v of the particles' wake-up schedule: a particle at
-    distance D from the nearest drone other than its emitter, moving at u, cannot come within
-    the cull radius r sooner than (D − r)/(u + v), so it is not looked at before then. The
-    bound follows the drones: when one is measured faster than v/1.5, v becomes twice its speed
-    and every particle is looked at again, so the schedule stays conservative whatever the
-    flight; v returns to this floor as the drones slow. 2 m/s is four times the swarm
-    scenarios' speed limit; a lower floor saves little (the particles themselves move at
-    2–8 m/s)."""
+    """Floor of the drone-speed bound v of the particles' wake-up schedule (cull.py): a drone
+    must cover the gap to a particle's path at no more than v, so a particle is not looked at
+    again before then. The bound follows the drones: when one is measured faster than v/1.5, v
+    becomes twice its speed (the wake-up times ahead brought forward in proportion, or every
+    particle looked at again if the drone even exceeded v), so the schedule stays conservative
+    whatever the flight (tests: bit-for-bit the hits of looking at every particle in every
+    window); v returns to this floor as the drones slow. 2 m/s is four times the swarm
+    scenarios' speed limit. The floor changes no hit, only the work: in the paper layout
+    (hovering) ~1100 particles are looked at per window at 2 m/s, ~700 at 1 and ~490 at 0.5
+    (most of the rest are the newly emitted ones)."""
     ray_threads: int = 1
     """Threads PyBullet may use for ``rayTestBatch`` (1: the machine's cores belong to the
     physics and the other agents; the batches are small)."""

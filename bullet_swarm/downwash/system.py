@@ -20,8 +20,9 @@ index. At the first step of a window [t, t + W]:
 Positions are analytic in time (particles.py), so particles nobody looks at cost nothing but
 one comparison per window. The drones' poses and velocities are the fleet's ``step_state``
 (read at the start of the physics step) unless another hook runs before this one. numpy's
-per-call overhead dominates the cost, so the code favours few calls on whole arrays, and plain
-Python for the per-drone bookkeeping.
+per-call overhead (µs) would dominate the cost: the cull, the emission's steps, the compaction
+and the rays' outcome run compiled (native.py) when a C compiler works, the rest favours few
+numpy calls on whole arrays and plain Python for the per-drone bookkeeping.
 """
 
 from __future__ import annotations
@@ -61,8 +62,8 @@ class ParticleSystem:
         Seed of the numpy Generator that draws emission points, directions and times: the same
         seed and the same flight give identical particles and impulses.
     compiled : bool
-        Use the compiled cull (native.py) when a C compiler works; False: numpy always (the
-        same hits and impulses, slower).
+        Use the compiled kernels (native.py) when a C compiler works; False: the numpy code
+        always (the same particles, hits and impulses; ~2.3× the CPU time).
 
     Attributes
     ----------
