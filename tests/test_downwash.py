@@ -292,6 +292,23 @@ def test_compiled_and_numpy_particle_systems_fly_the_same():
     np.testing.assert_allclose(fast[3], reference[3], rtol=1e-12)
 
 
+def test_without_a_c_compiler_the_numpy_code_runs(world, monkeypatch):
+    """No working compiler: one warning, and the particle system runs its numpy code."""
+    from bullet_swarm.downwash import native
+    def no_compiler():
+        raise FileNotFoundError("cc")
+
+    monkeypatch.setattr(native, "_LIBRARY", None)
+    monkeypatch.setattr(native, "_FAILED", False)
+    monkeypatch.setattr(native, "_build", no_compiler)
+    with pytest.warns(RuntimeWarning, match="not compiled"):
+        assert native.compiled_kernels(Particles(10)) is None
+    start = np.array([[0.0, 0.0, 1.3], [0.0, 0.0, 1.0]])
+    fleet, system = make(world, start)
+    hold_step(fleet, start, 0.3)
+    assert system.totals()["hits"][1] > 0
+
+
 # ----- removal -----
 
 @pytest.mark.parametrize("height_m, lifetime_s, cap", [(6.0, 0.2, 20_000), (0.4, 0.5, 20_000),

@@ -45,6 +45,8 @@ def _ray_batch(start_m: np.ndarray, end_m: np.ndarray, client: int,
                threads: int) -> tuple[np.ndarray, np.ndarray]:
     """Body uid (−1: none) and hit position (3, k) of the first hit along each ray."""
     k = start_m.shape[1]
+    if k == 0:
+        return np.empty(0, dtype=np.int64), np.empty((3, 0))
     if k <= _RAY_CHUNK:                  # (plain lists: PyBullet reads them faster than arrays)
         results = p.rayTestBatch(start_m.T.tolist(), end_m.T.tolist(), numThreads=threads,
                                  physicsClientId=client)

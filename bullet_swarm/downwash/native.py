@@ -6,8 +6,9 @@ cull, an emission, a compaction and the rays' outcome are each tens of such call
 hundred numbers. Compiled, each is one call (the paper layout: 296 → 94 µs of particle work per
 physics step, bench/particle_speed.py). As quadrotor/kernel.py does for the inner loop.
 
-Owns the C source, its build (once per source and flags, cached in the temporary directory as
-CasADi's JIT files are) and :class:`Kernels`, the compiled twins for one ``Particles`` state:
+Owns the C source, its build (once per source, flags and compiler, cached on disk where
+compiled.py keeps the CasADi kernels) and :class:`Kernels`, the compiled twins for one
+``Particles`` state:
 
 * ``window``: :func:`cull.window` (scan, look, reschedule, the window's exact test);
 * ``disc_and_directions``, ``particle_columns``: the steps of :func:`particles.emit` before and
@@ -35,6 +36,7 @@ from __future__ import annotations
 import ctypes
 import hashlib
 import os
+import shutil
 import subprocess
 import tempfile
 import warnings
@@ -42,6 +44,7 @@ from typing import Optional
 
 import numpy as np
 
+from bullet_swarm.compiled import cache_dir
 from bullet_swarm.downwash import particles as pt
 from bullet_swarm.downwash.cull import Culled, Rays
 from bullet_swarm.downwash.particles import Particles
@@ -342,27 +345,29 @@ def _source() -> str:
 
 
 def _build() -> ctypes.CDLL:
-    """Compile (once per source and flags) and load the library; OSError or
-    subprocess errors when it cannot be done."""
+    """Compile (once per source, flags and compiler: cached where compiled.py keeps the CasADi
+    kernels) and load the library; OSError or subprocess errors when it cannot be done."""
     source = _source()
-    compiler = os.environ.get("CC", "cc")
-    tag = hashlib.sha1("\0".join([source, compiler, *_FLAGS]).encode()).hexdigest()[:16]
-    directory = tempfile.gettempdir()
-    library = os.path.join(directory, f"bullet_swarm_cull_{tag}.so")
-    if not os.path.exists(library):
-        fd, c_file = tempfile.mkstemp(suffix=".c", dir=directory)
-        so_file = c_file[:-2] + ".so"
-        try:
-            with os.fdopen(fd, "w") as f:
+    compiler = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc") or "cc"
+    tag = hashlib.sha256("\0".join([source, compiler, *_FLAGS]).encode()).hexdigest()[:16]
+    directory = cache_dir()
+    library = directory / f"downwash_native_{tag}.so"
+    if not library.exists():
+        directory.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryDirectory() as tmp:
+            c_file = os.path.join(tmp, "downwash_native.c")
+            with open(c_file, "w") as f:
                 f.write(source)
-            subprocess.run([compiler, *_FLAGS, c_file, "-o", so_file, "-lm"], check=True,
-                           capture_output=True, timeout=60)
-            os.replace(so_file, library)          # atomic: another process may build it too
-        finally:
-            for leftover in (c_file, so_file):
-                if os.path.exists(leftover):
-                    os.remove(leftover)
-    lib = ctypes.CDLL(library)
+            fd, partial = tempfile.mkstemp(dir=directory, suffix=".so.part")
+            os.close(fd)
+            try:
+                subprocess.run([compiler, *_FLAGS, c_file, "-o", partial, "-lm"], check=True,
+                               capture_output=True, timeout=120)
+                os.replace(partial, library)      # atomic: another process may build it too
+            finally:
+                if os.path.exists(partial):
+                    os.remove(partial)
+    lib = ctypes.CDLL(str(library))
     i64, f64, ptr = ctypes.c_int64, ctypes.c_double, ctypes.c_void_p
     lib.cull_window.argtypes = [ptr, i64, i64, ptr, i64, i64, f64, f64, f64, f64, f64, ptr, ptr,
                                 ptr, ptr]
@@ -391,10 +396,10 @@ def _library() -> Optional[ctypes.CDLL]:
             _LIBRARY = _build()
         except (OSError, subprocess.SubprocessError) as err:
             _FAILED = True
-            detail = getattr(err, "stderr", b"") or str(err).encode()
-            warnings.warn("downwash cull not compiled (" + detail.decode(errors="replace")
-                          .strip().splitlines()[0] + "); using numpy (slower)", RuntimeWarning,
-                          stacklevel=3)
+            detail = getattr(err, "stderr", None) or str(err).encode()
+            first = (detail.decode(errors="replace").strip().splitlines() or ["?"])[0]
+            warnings.warn(f"downwash kernels not compiled ({first}); using numpy (slower)",
+                          RuntimeWarning, stacklevel=3)
     return _LIBRARY
 
 
