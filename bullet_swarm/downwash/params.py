@@ -104,8 +104,9 @@ class DownwashParams:
     whatever the flight (tests: bit-for-bit the hits of looking at every particle in every
     window); v returns to this floor as the drones slow. 2 m/s is four times the swarm
     scenarios' speed limit. The floor changes no hit, only the work: in the paper layout
-    (hovering) ~1100 particles are looked at per window at 2 m/s, ~700 at 1 and ~490 at 0.5
-    (most of the rest are the newly emitted ones)."""
+    (hovering) ~1200 particles are looked at per window at 2 m/s, ~760 at 1 and ~510 at 0.5
+    (~230 of them newly emitted), for 100, 95 and 92 µs of particle work per physics step
+    with the compiled cull (bench/particle_speed.py): not worth a tighter floor."""
     ray_threads: int = 1
     """Threads PyBullet may use for ``rayTestBatch`` (1: the machine's cores belong to the
     physics and the other agents; the batches are small)."""
