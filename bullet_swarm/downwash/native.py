@@ -378,10 +378,10 @@ def _build() -> ctypes.CDLL:
                                  f64, f64, f64, f64, ptr, i64]
     lib.emit_columns.restype = None
     lib.compact.argtypes = [ptr, i64, i64, f64, ptr, ptr, ptr]
+    lib.compact.restype = i64
     lib.absorb.argtypes = [i64, ptr, ptr, ptr, ptr, ptr, ptr, i64, i64, ptr, i64, i64, ptr,
                            ptr, ptr, ptr, ptr, ptr, ptr]
     lib.absorb.restype = None
-    lib.compact.restype = i64
     return lib
 
 
@@ -407,10 +407,11 @@ _addressof, _char_buffer = ctypes.addressof, ctypes.c_char.from_buffer
 
 
 def _address(array: np.ndarray) -> int:
-    """Address of a C-contiguous array's data (~0.6 µs; ``__array_interface__`` costs ~3)."""
+    """Address of a C-contiguous array's data (~0.6 µs; ``__array_interface__`` costs ~3,
+    and is the way for a read-only one). The C reads every array as C-contiguous."""
     try:
         return _addressof(_char_buffer(array))
-    except (TypeError, ValueError):              # read-only
+    except (TypeError, ValueError):
         return array.__array_interface__["data"][0]
 
 
@@ -420,10 +421,12 @@ def _rows(array: np.ndarray) -> np.ndarray:
 
 
 class Kernels:
-    """The compiled twins of the numpy code, for the particles ``parts`` (their scratch buffers
-    are sized by its capacity): :meth:`window` (``cull.window``), :meth:`disc_and_directions`
-    and :meth:`particle_columns` (the steps of ``particles.emit``) and :meth:`compact`
-    (``Particles.compact``). Same arguments and results."""
+    """The compiled twins of the numpy code, for the particles ``parts``: :meth:`window`
+    (``cull.window``), :meth:`disc_and_directions` and :meth:`particle_columns` (the steps of
+    ``particles.emit``), :meth:`absorb` (the rays' outcome in ``ParticleSystem._hit``) and
+    :meth:`compact` (``Particles.compact``); same arguments and results. The scratch buffers
+    are sized by the capacity, and the state's address is kept (``Particles`` never
+    reallocates ``data``)."""
 
     def __init__(self, library: ctypes.CDLL, parts: Particles) -> None:
         self._lib = library
@@ -441,8 +444,7 @@ class Kernels:
 
     def window(self, centres_m: np.ndarray, t_start_s: float, t_end_s: float,
                drone_speed_mps: float, radius_m: float) -> Culled:
-        """:func:`cull.window` (the centres (n, 3) may be a view with any row stride, as the
-        fleet's step state)."""
+        """:func:`cull.window` (the centres (n, 3) may be a view, as the fleet's step state's)."""
         parts = self._parts
         centres_m = _rows(centres_m)
         due, work, out_i, out_f = self._pointers[:4]
