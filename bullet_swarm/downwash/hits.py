@@ -45,19 +45,17 @@ def _ray_batch(start_m: np.ndarray, end_m: np.ndarray, client: int,
                threads: int) -> tuple[np.ndarray, np.ndarray]:
     """Body uid (−1: none) and hit position (3, k) of the first hit along each ray."""
     k = start_m.shape[1]
-    if k == 0:
-        return np.empty(0, dtype=np.int64), np.empty((3, 0))
-    if k <= _RAY_CHUNK:                  # (plain lists: PyBullet reads them faster than arrays)
-        results = p.rayTestBatch(start_m.T.tolist(), end_m.T.tolist(), numThreads=threads,
+    uids = np.empty(k, dtype=np.int64)
+    hit_pos = np.empty((k, 3))
+    for lo in range(0, k, _RAY_CHUNK):
+        hi = min(k, lo + _RAY_CHUNK)
+        results = p.rayTestBatch(start_m[:, lo:hi].T, end_m[:, lo:hi].T, numThreads=threads,
                                  physicsClientId=client)
-        if len(results) != k:
-            raise RuntimeError(f"rayTestBatch returned {len(results)} results for {k} rays")
-        return (np.array([r[0] for r in results], dtype=np.int64),
-                np.array([r[3] for r in results]).reshape(k, 3).T)
-    parts = [_ray_batch(start_m[:, lo:lo + _RAY_CHUNK], end_m[:, lo:lo + _RAY_CHUNK], client,
-                        threads) for lo in range(0, k, _RAY_CHUNK)]
-    return (np.concatenate([uid for uid, _ in parts]),
-            np.concatenate([pos for _, pos in parts], axis=1))
+        if len(results) != hi - lo:
+            raise RuntimeError(f"rayTestBatch returned {len(results)} results for {hi - lo} rays")
+        uids[lo:hi] = [r[0] for r in results]
+        hit_pos[lo:hi] = [r[3] for r in results]
+    return uids, hit_pos.T
 
 
 def cast(start_m: np.ndarray, end_m: np.ndarray, skip_uid: np.ndarray,
