@@ -193,7 +193,7 @@ class ParticleSystem:
                     apply_force(body, -1, force, get_pose(body, cid)[0], world_frame, cid)
                     apply_torque(body, -1, torque, world_frame, cid)
             else:
-                com = self.fleet.step_state.raw[:, :3]
+                com = self.fleet.step_state.positions_m
                 for j, force, torque in self._loads:
                     apply_force(bodies[j], -1, force, com[j].tolist(), world_frame, cid)
                     apply_torque(bodies[j], -1, torque, world_frame, cid)
@@ -240,9 +240,9 @@ class ParticleSystem:
         """Centres of mass (n, 3) and attitudes (n, 4) now; the velocities for the impulses
         are taken at the same moment (:meth:`_twists`)."""
         if not self._own_reads:
-            raw = self.fleet.step_state.raw
-            self._twist = (raw[:, 7:10], raw[:, 10:13])
-            return raw[:, 0:3], raw[:, 3:7]
+            state = self.fleet.step_state
+            self._twist = (state.velocities_mps, state.angular_velocities_radps)
+            return state.positions_m, state.quaternions_xyzw
         cid = self._client
         poses = [p.getBasePositionAndOrientation(b, cid) for b in self._body_ids]
         self._twist = None
