@@ -4,9 +4,10 @@ This module owns how the hot paths (ORCA rows, quadrotor inner loop) turn their 
 expressions into something cheap to call from the control loop:
 
 * :func:`jit` generates C for an SX function (CasADi's code generator), compiles it with the
-  system C compiler into a shared library and loads it (``casadi.external``). Libraries are
-  cached on disk under a hash of the generated source and the flags, so only the first run
-  on a machine pays the compiler (0.3-0.6 s per function); later runs load in milliseconds.
+  system C compiler into a shared library (:func:`build_library`, which the downwash kernels'
+  hand-written C uses too) and loads it (``casadi.external``). Libraries are cached on disk
+  under a hash of the source, the flags and the compiler, so only the first run on a machine
+  pays the compiler (0.3-1 s per function); later runs load in milliseconds.
   The cache is ``$BULLET_SWARM_CACHE``, else ``$XDG_CACHE_HOME/bullet_swarm``, else
   ``~/.cache/bullet_swarm``. Where compiling fails (no compiler, nothing writable) one
   RuntimeWarning per function says so and CasADi's SX virtual machine evaluates the same
@@ -49,38 +50,51 @@ def _compiler() -> str:
     return cc
 
 
-def _library(function: ca.Function, flags: list[str]) -> tuple[str, Path]:
-    """(symbol, path) of the compiled shared library of ``function``, built unless cached.
-
-    The key hashes the function itself (its serialised expression graph), the flags, the
-    compiler and CasADi's version; the symbol carries it too, so two variants of a function
-    (other parameters) loaded in one process never share a name."""
+def build_library(name: str, source: str, flags: list[str], libraries: tuple = ()) -> Path:
+    """A shared library built from the C ``source``, cached under a hash of the source, the
+    flags and the compiler (built unless already there). RuntimeError or OSError when it
+    cannot be built. ``libraries`` are linked (e.g. ``("m",)``)."""
     cc = _compiler()
-    key = hashlib.sha256(b"\0".join([function.serialize().encode(), " ".join(flags).encode(),
-                                     cc.encode(), ca.__version__.encode()])).hexdigest()[:16]
-    symbol = f"{function.name()}_{key}"
-    library = cache_dir() / f"{symbol}.so"
+    key = hashlib.sha256("\0".join([source, *flags, cc]).encode()).hexdigest()[:16]
+    library = cache_dir() / f"{name}-{key}.so"
     if library.exists():
-        return symbol, library
-    named = ca.Function(symbol, function.sx_in(), function.call(function.sx_in()),
-                        function.name_in(), function.name_out())
+        return library
     library.parent.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory() as tmp:
-        generator = ca.CodeGenerator(f"{symbol}.c", {"with_header": False})
-        generator.add(named)
-        generator.generate(tmp + os.sep)
+        c_file = Path(tmp, f"{name}.c")
+        c_file.write_text(source)
         fd, partial = tempfile.mkstemp(dir=library.parent, suffix=".so.part")
         os.close(fd)
         try:
-            done = subprocess.run([cc, *flags, "-shared", "-fPIC", str(Path(tmp, f"{symbol}.c")),
-                                   "-o", partial], capture_output=True, text=True)
+            done = subprocess.run([cc, *flags, "-shared", "-fPIC", str(c_file), "-o", partial,
+                                   *(f"-l{lib}" for lib in libraries)],
+                                  capture_output=True, text=True, timeout=300)
             if done.returncode != 0:
                 raise RuntimeError(f"{cc} failed: {done.stderr.strip()[:500]}")
             os.replace(partial, library)  # atomic: concurrent runs never load half a file
         finally:
             if os.path.exists(partial):
                 os.remove(partial)
-    return symbol, library
+    return library
+
+
+def _casadi_library(function: ca.Function, flags: list[str]) -> tuple[str, Path]:
+    """(symbol, path) of the compiled shared library of ``function``.
+
+    The symbol carries a hash of the function (its serialised expression graph) and CasADi's
+    version, so two variants of a function (other parameters) loaded in one process never
+    share a name."""
+    key = hashlib.sha256(b"\0".join([function.serialize().encode(),
+                                     ca.__version__.encode()])).hexdigest()[:12]
+    symbol = f"{function.name()}_{key}"
+    named = ca.Function(symbol, function.sx_in(), function.call(function.sx_in()),
+                        function.name_in(), function.name_out())
+    with tempfile.TemporaryDirectory() as tmp:
+        generator = ca.CodeGenerator(f"{symbol}.c", {"with_header": False})
+        generator.add(named)
+        generator.generate(tmp + os.sep)
+        source = Path(tmp, f"{symbol}.c").read_text()
+    return symbol, build_library(symbol, source, flags)
 
 
 def jit(function: ca.Function, enabled: bool = True, opt_level: int = 2) -> ca.Function:
@@ -91,7 +105,7 @@ def jit(function: ca.Function, enabled: bool = True, opt_level: int = 2) -> ca.F
     if not enabled:
         return function
     try:
-        symbol, library = _library(function, [f"-O{opt_level}", "-ffp-contract=off"])
+        symbol, library = _casadi_library(function, [f"-O{opt_level}", "-ffp-contract=off"])
         return ca.external(symbol, str(library))
     except (OSError, RuntimeError) as err:
         if function.name() not in _warned:

@@ -34,23 +34,17 @@ the loop over particle–drone pairs is vectorised.
 from __future__ import annotations
 
 import ctypes
-import hashlib
-import os
-import shutil
-import subprocess
-import tempfile
 import warnings
 from typing import Optional
 
 import numpy as np
 
-from bullet_swarm.compiled import cache_dir
+from bullet_swarm.compiled import build_library
 from bullet_swarm.downwash import particles as pt
 from bullet_swarm.downwash.cull import Culled, Rays
 from bullet_swarm.downwash.particles import Particles
 
-_FLAGS = ["-O3", "-fno-math-errno", "-fno-trapping-math", "-ffp-contract=off", "-shared",
-          "-fPIC"]
+_FLAGS = ["-O3", "-fno-math-errno", "-fno-trapping-math", "-ffp-contract=off"]
 
 #: Scratch rows after the gathered fields 0..DEATH_T.
 _S0, _S1, _U1, _H2, _W2, _G2, _WAKE = range(pt.DEATH_T + 1, pt.DEATH_T + 8)
@@ -347,26 +341,7 @@ def _source() -> str:
 def _build() -> ctypes.CDLL:
     """Compile (once per source, flags and compiler: cached where compiled.py keeps the CasADi
     kernels) and load the library; OSError or subprocess errors when it cannot be done."""
-    source = _source()
-    compiler = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc") or "cc"
-    tag = hashlib.sha256("\0".join([source, compiler, *_FLAGS]).encode()).hexdigest()[:16]
-    directory = cache_dir()
-    library = directory / f"downwash_native_{tag}.so"
-    if not library.exists():
-        directory.mkdir(parents=True, exist_ok=True)
-        with tempfile.TemporaryDirectory() as tmp:
-            c_file = os.path.join(tmp, "downwash_native.c")
-            with open(c_file, "w") as f:
-                f.write(source)
-            fd, partial = tempfile.mkstemp(dir=directory, suffix=".so.part")
-            os.close(fd)
-            try:
-                subprocess.run([compiler, *_FLAGS, c_file, "-o", partial, "-lm"], check=True,
-                               capture_output=True, timeout=120)
-                os.replace(partial, library)      # atomic: another process may build it too
-            finally:
-                if os.path.exists(partial):
-                    os.remove(partial)
+    library = build_library("downwash_native", _source(), _FLAGS, libraries=("m",))
     lib = ctypes.CDLL(str(library))
     i64, f64, ptr = ctypes.c_int64, ctypes.c_double, ctypes.c_void_p
     lib.cull_window.argtypes = [ptr, i64, i64, ptr, i64, i64, f64, f64, f64, f64, f64, ptr, ptr,
@@ -394,10 +369,9 @@ def _library() -> Optional[ctypes.CDLL]:
     if _LIBRARY is None and not _FAILED:
         try:
             _LIBRARY = _build()
-        except (OSError, subprocess.SubprocessError) as err:
+        except (OSError, RuntimeError) as err:
             _FAILED = True
-            detail = getattr(err, "stderr", None) or str(err).encode()
-            first = (detail.decode(errors="replace").strip().splitlines() or ["?"])[0]
+            first = (str(err).strip().splitlines() or ["?"])[0]
             warnings.warn(f"downwash kernels not compiled ({first}); using numpy (slower)",
                           RuntimeWarning, stacklevel=3)
     return _LIBRARY
