@@ -319,15 +319,21 @@ class SwarmResult:
     solve_time_s: float  # wall time of all n solves together
 
 
-def default_threads(n_agents: int, solver: str) -> int:
-    """Threads for the agents' solves: the CPUs this process may use, at most one per agent
-    and 4 (a thread is started per call), and 1 for IPOPT (its linear solver, MUMPS, is not
-    thread-safe)."""
+def spare_threads(n_agents: int, solver: str, busy_cores: int = 0) -> int:
+    """Threads for the agents' solves: the CPUs this process may use minus ``busy_cores``
+    (1 while a video renders in its worker process; the loop itself waits for the solves),
+    at least 1, at most one per agent and 4 (CasADi starts the threads at every call); 1 for
+    IPOPT.
+
+    Measured on the 2-core CI machine, paper_motion_8 without video: 2 threads instead of 1
+    take the whole run from 14.1x to 15.6x real time (quadrotor) and from 22.6x to 27.2x
+    (point-mass). With a video the renderer holds the second core, and threads only make the
+    solves wait for it (per-agent solve times doubled, wall time unchanged)."""
     import os
     if solver == "ipopt":
         return 1
     cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
-    return max(1, min(cpus or 1, n_agents, 4))
+    return max(1, min((cpus or 1) - busy_cores, n_agents, 4))
 
 
 class SwarmMPC:
@@ -335,14 +341,19 @@ class SwarmMPC:
 
     The problems stay separate (the method is distributed: each agent's QP has its own
     numbers); only the Python work is shared: the numbers of all problems are built in one
-    numpy batch and the n solves run in one mapped Function, on ``threads`` threads. Each
-    agent's solution is independent of the others and of the thread that computes it, so the
-    results equal n separate :class:`AgentMPC` solves exactly (tested).
+    numpy batch and the n solves run in one mapped Function. Each agent's solution is
+    independent of the others (and of the thread that computes it), so the results equal n
+    separate :class:`AgentMPC` solves exactly (tested).
+
+    ``threads`` > 1 spreads the solves over threads (not for IPOPT: its linear solver, MUMPS,
+    is not thread-safe); :func:`spare_threads` picks the number for a run.
     """
 
-    def __init__(self, params: MPCParams, n_agents: int, threads: int | None = None):
+    def __init__(self, params: MPCParams, n_agents: int, threads: int = 1):
+        if threads > 1 and params.solver == "ipopt":
+            raise ValueError("IPOPT cannot run on threads (MUMPS is not thread-safe)")
         self.p, self.n = params, int(n_agents)
-        self.threads = default_threads(self.n, params.solver) if threads is None else threads
+        self.threads = int(threads)
         self.agent = AgentMPC(params)  # builds the problem; its function is the one mapped
         a = self.agent
         mapped = (a._function.map(self.n, "thread", self.threads) if self.threads > 1

@@ -18,7 +18,7 @@ from . import metrics
 from .avoidance import AvoidanceParams, right_hand_bias, select_neighbours, swarm_rows
 from .field import horizon_reference
 from .log import TrajectoryLog
-from .mpc import MPCParams, SwarmMPC
+from .mpc import MPCParams, SwarmMPC, spare_threads
 from .pointmass import PointMassFleet
 from .scenario import Scenario
 from .world import World, agent_colors
@@ -130,7 +130,10 @@ def simulate(sc: Scenario, *, progress: bool = True,
     n_ticks = int(round(sc.duration_s / dt))
     direction = sc.directions()
     av = avoidance_params(sc)
-    controllers = SwarmMPC(mpc_params(sc), n)
+    # A video renders in a worker process, which then holds a core.
+    video = observers is not None and sc.video.enabled
+    controllers = SwarmMPC(mpc_params(sc), n, threads=spare_threads(
+        n, sc.mpc.solver, busy_cores=1 if video else 0))
     u_prev = np.zeros((n, 3))
     lead = dt * np.arange(1, sc.mpc.N + 1)[:, None]  # time ahead of each horizon step, s
     extra = {}

@@ -185,7 +185,7 @@ def test_swarm_solve_equals_separate_agent_solves(threads):
 
 def test_swarm_failures_brake_only_the_agents_that_failed(monkeypatch):
     n = 4
-    swarm = SwarmMPC(MPCParams(orca_dims=2), n, threads=1)
+    swarm = SwarmMPC(MPCParams(orca_dims=2), n)
     x0, x_ref, nrm, off, u_prev = swarm_problems(np.random.default_rng(12), n, 1)[0]
     good = swarm.solve(x0, x_ref, nrm, off, u_prev)
     brake = np.clip(-x0[:, 3:] / 0.05, -1.0, 1.0)
@@ -222,3 +222,18 @@ def test_swarm_failures_brake_only_the_agents_that_failed(monkeypatch):
     assert res.success.tolist() == [True, True, False, True]
     np.testing.assert_allclose(res.u_mps2[2], brake[2])
     assert np.all(np.isfinite(res.u_mps2))
+
+
+def test_spare_threads_leaves_the_renderer_its_core(monkeypatch):
+    import os
+
+    from bullet_swarm.mpc import spare_threads
+    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {0, 1}, raising=False)
+    assert spare_threads(8, "daqp") == 2
+    assert spare_threads(8, "daqp", busy_cores=1) == 1
+    assert spare_threads(1, "daqp") == 1          # at most one thread per agent
+    assert spare_threads(8, "ipopt") == 1         # MUMPS is not thread-safe
+    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: set(range(64)), raising=False)
+    assert spare_threads(8, "daqp") == 4
+    with pytest.raises(ValueError):
+        SwarmMPC(MPCParams(solver="ipopt"), 2, threads=2)
