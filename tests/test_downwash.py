@@ -230,6 +230,13 @@ def test_the_wake_up_schedule_skips_no_hit():
     numpy_cull, _ = _dash(DEFAULTS.max_drone_speed_mps, compiled=False)
     np.testing.assert_array_equal(scheduled["hits"], numpy_cull["hits"])
     np.testing.assert_array_equal(scheduled["impulse_Ns"], numpy_cull["impulse_Ns"])
+    # A floor the dash stays under but comes within a factor 1.5 of: the bound is raised
+    # while no drone exceeded it (particles asleep for good must still be woken).
+    floor = 1.1 * fastest
+    assert floor / 1.5 < fastest <= floor
+    raised, _ = _dash(floor)
+    np.testing.assert_array_equal(raised["hits"], brute["hits"])
+    np.testing.assert_array_equal(raised["impulse_Ns"], brute["impulse_Ns"])
 
 
 def test_the_compiled_cull_computes_what_the_numpy_one_does(world):

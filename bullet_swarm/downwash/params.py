@@ -99,10 +99,9 @@ class DownwashParams:
     """Floor of the drone-speed bound v of the particles' wake-up schedule (cull.py): a drone
     must cover the gap to a particle's path at no more than v, so a particle is not looked at
     again before then. The bound follows the drones: when one is measured faster than v/1.5, v
-    becomes twice its speed (the wake-up times ahead brought forward in proportion, or every
-    particle looked at again if the drone even exceeded v), so the schedule stays conservative
-    whatever the flight (tests: bit-for-bit the hits of looking at every particle in every
-    window); v returns to this floor as the drones slow. 2 m/s is four times the swarm
+    becomes twice its speed and every particle is looked at again, so the schedule stays
+    conservative whatever the flight (tests: bit-for-bit the hits of looking at every particle
+    in every window); v returns to this floor as the drones slow. 2 m/s is four times the swarm
     scenarios' speed limit. The floor changes no hit, only the work: in the paper layout
     (hovering) ~1200 particles are looked at per window at 2 m/s, ~760 at 1 and ~510 at 0.5
     (~230 of them newly emitted), for 100, 95 and 92 µs of particle work per physics step

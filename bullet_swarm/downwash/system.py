@@ -253,10 +253,11 @@ class ParticleSystem:
         largest displacement of a centre of mass since the last window, per second: the very
         test points the schedule bounds).
 
-        When a drone exceeds v/1.5, v is raised to twice its speed. If it did not exceed v
-        itself, every wake-up time still ahead is brought forward in the ratio old v / new v
-        (what was safe for σ at the old bound is safe for σ·v_old/v_new at the new one, from
-        now on: cull.py); if it did, every particle is looked at again now. v returns towards
+        When a drone exceeds v/1.5, v is raised to twice its speed and every particle is
+        looked at again now: the wake-up times were computed with the old bound (scaling
+        them instead would miss the ones put to sleep for good, and the margin of one window
+        of drone motion grows with v too). Raises are rare (the paper's scenarios fly below
+        0.5 m/s against v = 2 m/s), so one full look each costs little. v returns towards
         ``max_drone_speed_mps`` as the drones slow."""
         pos = pos.tolist()                 # (plain floats: 8 drones cost less than numpy calls)
         if self._prev_pos is not None and step_index > self._prev_step:
@@ -265,13 +266,7 @@ class ParticleSystem:
             fastest = largest / ((step_index - self._prev_step) * self.dt_s)
             v = self._speed_bound
             if 1.5 * fastest > v:
-                check = self.particles.field(CHECK_T)
-                if fastest <= v:
-                    check -= t_start
-                    check *= v / (2.0 * fastest)
-                    check += t_start
-                else:
-                    check[:] = t_start
+                self.particles.field(CHECK_T)[:] = t_start
                 self._speed_bound = 2.0 * fastest
             else:
                 self._speed_bound = max(self.params.max_drone_speed_mps, min(v, 2.0 * fastest))
