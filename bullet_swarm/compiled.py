@@ -1,7 +1,8 @@
 """Fast evaluation of CasADi functions: compiled C with an on-disk cache, zero-copy buffers.
 
-This module owns how the hot paths (ORCA rows, quadrotor inner loop) turn their CasADi SX
-expressions into something cheap to call from the control loop:
+This module owns how the hot paths (field reference, ORCA rows, quadrotor inner loop; the
+downwash kernels' hand-written C through :func:`build_library`) become something cheap to call
+from the control loop:
 
 * :func:`jit` generates C for an SX function (CasADi's code generator), compiles it with the
   system C compiler into a shared library (:func:`build_library`, which the downwash kernels'
@@ -21,10 +22,14 @@ expressions into something cheap to call from the control loop:
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import os
+import platform
+import shlex
 import shutil
 import subprocess
+import sys
 import tempfile
 import warnings
 from pathlib import Path
@@ -43,21 +48,39 @@ def cache_dir() -> Path:
     return Path(base) / "bullet_swarm"
 
 
-def _compiler() -> str:
-    cc = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
-    if not cc:
+def _compiler() -> list[str]:
+    """The C compiler command: ``$CC`` (split like a shell word list, e.g. "ccache gcc"),
+    else ``cc`` or ``gcc`` on the PATH."""
+    cc = shlex.split(os.environ.get("CC", "")) or [shutil.which("cc") or shutil.which("gcc")
+                                                   or ""]
+    if not cc[0]:
         raise RuntimeError("no C compiler found (set CC, or install gcc)")
     return cc
 
 
-def build_library(name: str, source: str, flags: list[str], libraries: tuple = ()) -> Path:
+@functools.lru_cache(maxsize=8)
+def _target(cc: tuple) -> str:
+    """What the libraries depend on besides their source: the platform and the compiler's
+    own version line (so a cache shared across machines or compilers never mixes them)."""
+    try:
+        version = subprocess.run([*cc, "--version"], capture_output=True, text=True,
+                                 timeout=30).stdout.splitlines()[:1]
+    except (OSError, subprocess.SubprocessError) as err:
+        raise RuntimeError(f"C compiler {' '.join(cc)!r} does not run: {err}") from err
+    return "|".join([sys.platform, platform.machine(), *cc, *version])
+
+
+def build_library(name: str, source: str, flags: list[str], libraries: tuple = (),
+                  rebuild: bool = False) -> Path:
     """A shared library built from the C ``source``, cached under a hash of the source, the
-    flags and the compiler (built unless already there). RuntimeError or OSError when it
-    cannot be built. ``libraries`` are linked (e.g. ``("m",)``)."""
+    flags, the libraries linked (e.g. ``("m",)``), the platform and the compiler; built unless
+    already there (or when ``rebuild``: for a cached file that failed to load). RuntimeError
+    or OSError when it cannot be built."""
     cc = _compiler()
-    key = hashlib.sha256("\0".join([source, *flags, cc]).encode()).hexdigest()[:16]
+    key = hashlib.sha256("\0".join([source, *flags, *libraries, _target(tuple(cc))]).encode()
+                         ).hexdigest()[:16]
     library = cache_dir() / f"{name}-{key}.so"
-    if library.exists():
+    if library.exists() and not rebuild:
         return library
     library.parent.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory() as tmp:
@@ -66,19 +89,22 @@ def build_library(name: str, source: str, flags: list[str], libraries: tuple = (
         fd, partial = tempfile.mkstemp(dir=library.parent, suffix=".so.part")
         os.close(fd)
         try:
-            done = subprocess.run([cc, *flags, "-shared", "-fPIC", str(c_file), "-o", partial,
+            done = subprocess.run([*cc, *flags, "-shared", "-fPIC", str(c_file), "-o", partial,
                                    *(f"-l{lib}" for lib in libraries)],
                                   capture_output=True, text=True, timeout=300)
             if done.returncode != 0:
-                raise RuntimeError(f"{cc} failed: {done.stderr.strip()[:500]}")
+                raise RuntimeError(f"{' '.join(cc)} failed: {done.stderr.strip()[:500]}")
             os.replace(partial, library)  # atomic: concurrent runs never load half a file
+        except subprocess.SubprocessError as err:  # a compiler that hangs: give up on it
+            raise RuntimeError(f"{' '.join(cc)} did not finish: {err}") from err
         finally:
             if os.path.exists(partial):
                 os.remove(partial)
     return library
 
 
-def _casadi_library(function: ca.Function, flags: list[str]) -> tuple[str, Path]:
+def _casadi_library(function: ca.Function, flags: list[str],
+                    rebuild: bool = False) -> tuple[str, Path]:
     """(symbol, path) of the compiled shared library of ``function``.
 
     The symbol carries a hash of the function (its serialised expression graph) and CasADi's
@@ -94,7 +120,7 @@ def _casadi_library(function: ca.Function, flags: list[str]) -> tuple[str, Path]
         generator.add(named)
         generator.generate(tmp + os.sep)
         source = Path(tmp, f"{symbol}.c").read_text()
-    return symbol, build_library(symbol, source, flags)
+    return symbol, build_library(symbol, source, flags, rebuild=rebuild)
 
 
 def jit(function: ca.Function, enabled: bool = True, opt_level: int = 2) -> ca.Function:
@@ -104,9 +130,14 @@ def jit(function: ca.Function, enabled: bool = True, opt_level: int = 2) -> ca.F
     halves the compile time of large ones for ~10 % slower code."""
     if not enabled:
         return function
+    flags = [f"-O{opt_level}", "-ffp-contract=off"]
     try:
-        symbol, library = _casadi_library(function, [f"-O{opt_level}", "-ffp-contract=off"])
-        return ca.external(symbol, str(library))
+        symbol, library = _casadi_library(function, flags)
+        try:
+            return ca.external(symbol, str(library))
+        except RuntimeError:  # a cached file that does not load (truncated, foreign): rebuild
+            symbol, library = _casadi_library(function, flags, rebuild=True)
+            return ca.external(symbol, str(library))
     except (OSError, RuntimeError) as err:
         if function.name() not in _warned:
             _warned.add(function.name())

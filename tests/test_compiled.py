@@ -1,11 +1,18 @@
 """compiled.py: compiled functions equal the SX virtual machine, are cached on disk, and fall
 back to the virtual machine (with a warning) when there is no compiler."""
 
+import shutil
+import subprocess
+import sys
+
 import casadi as ca
 import numpy as np
 import pytest
 
 from bullet_swarm import compiled
+
+needs_cc = pytest.mark.skipif(not (shutil.which("cc") or shutil.which("gcc")),
+                              reason="no C compiler")
 
 
 def sample_function(name="sample"):
@@ -19,6 +26,7 @@ def evaluate(f, x, y):
     return np.asarray(a), np.asarray(b)
 
 
+@needs_cc
 def test_compiled_equals_the_virtual_machine_and_is_cached(tmp_path, monkeypatch):
     monkeypatch.setenv("BULLET_SWARM_CACHE", str(tmp_path))
     vm = sample_function()
@@ -39,6 +47,19 @@ def test_compiled_equals_the_virtual_machine_and_is_cached(tmp_path, monkeypatch
                                   evaluate(vm, np.ones(3), 2.0)[0])
     compiled.jit(sample_function(), opt_level=1)  # other flags: another library
     assert len(list(tmp_path.glob("*.so"))) == 2
+
+
+@needs_cc
+def test_another_process_finds_the_same_library(tmp_path):
+    """The cache key is stable across processes (else every run would compile again)."""
+    script = ("import casadi as ca; from bullet_swarm import compiled; "
+              "x = ca.SX.sym('x', 2); "
+              "f = compiled.jit(ca.Function('cross_process', [x], [ca.sin(x) * x])); "
+              "print(sorted(p.name for p in compiled.cache_dir().glob('cross_process*')))")
+    env = {**__import__("os").environ, "BULLET_SWARM_CACHE": str(tmp_path)}
+    runs = [subprocess.run([sys.executable, "-c", script], env=env, capture_output=True,
+                           text=True, check=True).stdout for _ in range(2)]
+    assert runs[0] == runs[1] and runs[0].count(".so") == 1
 
 
 def test_without_a_compiler_the_virtual_machine_is_used_with_a_warning(tmp_path, monkeypatch):

@@ -8,6 +8,7 @@ n·v >= n·(v_i + u/2).
 from __future__ import annotations
 
 import json
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -426,6 +427,10 @@ def test_symbolic_form_equals_numpy_form(d, jit):
     k = len(p_i)
     sets.append((p_i, v_i, p_j, v_j, np.full(k, 0.2), np.full(k, 0.5), np.full(k, 0.05)))
     f = _symbolic(d, jit)
+    if jit:  # really compiled, not the virtual-machine fallback
+        if not (shutil.which("cc") or shutil.which("gcc")):
+            pytest.skip("no C compiler")
+        assert f.class_name() == "External"
     for p_i, v_i, p_j, v_j, r, tau, dt in sets:
         want_n, want_o = orca_halfplanes(p_i, v_i, 0.5 * r, p_j, v_j, 0.5 * r, tau, dt)
         got_n, got_o = f(p_i.T, v_i.T, p_j.T, v_j.T, r[None], tau[None], dt[None])

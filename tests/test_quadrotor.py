@@ -4,6 +4,7 @@ saturation, the mixer's priorities, hooks and contacts."""
 from __future__ import annotations
 
 import math
+import shutil
 import xml.etree.ElementTree as ET
 
 import numpy as np
@@ -291,6 +292,12 @@ def test_compiled_inner_loop_equals_the_numpy_reference(jit):
     assert np.sum(np.any(commanded >= PARAMS.rotor_max_rpm * (1 - 1e-12), axis=1)) > n // 20
     assert np.sum(np.any(commanded <= PARAMS.rotor_min_rpm + 1e-3, axis=1)) > n // 20
 
+    if jit:  # the compiled case must really run compiled code, not the fallback
+        from bullet_swarm.quadrotor.kernel import drone_functions
+        if not (shutil.which("cc") or shutil.which("gcc")):
+            pytest.skip("no C compiler")
+        assert all(f.class_name() == "External"
+                   for f in drone_functions(PARAMS, GAINS, DT_S, True))
     kernel = CompiledStep(controller, n, DT_S, rpm, jit=jit)
     kernel.hold(accel, yaw)
     np.testing.assert_allclose(kernel.setpoint, setpoint, rtol=1e-9, atol=1e-12)

@@ -340,9 +340,13 @@ def _source() -> str:
 
 def _build() -> ctypes.CDLL:
     """Compile (once per source, flags and compiler: cached where compiled.py keeps the CasADi
-    kernels) and load the library; OSError or subprocess errors when it cannot be done."""
+    kernels) and load the library; OSError or RuntimeError when it cannot be done."""
     library = build_library("downwash_native", _source(), _FLAGS, libraries=("m",))
-    lib = ctypes.CDLL(str(library))
+    try:
+        lib = ctypes.CDLL(str(library))
+    except OSError:  # a cached file that does not load (truncated, foreign): rebuild it once
+        lib = ctypes.CDLL(str(build_library("downwash_native", _source(), _FLAGS,
+                                            libraries=("m",), rebuild=True)))
     i64, f64, ptr = ctypes.c_int64, ctypes.c_double, ctypes.c_void_p
     lib.cull_window.argtypes = [ptr, i64, i64, ptr, i64, i64, f64, f64, f64, f64, f64, ptr, ptr,
                                 ptr, ptr]
@@ -386,6 +390,8 @@ def _address(array: np.ndarray) -> int:
     try:
         return _addressof(_char_buffer(array))
     except (TypeError, ValueError):
+        if not array.flags.c_contiguous:
+            raise ValueError("the C kernels need C-contiguous arrays") from None
         return array.__array_interface__["data"][0]
 
 
