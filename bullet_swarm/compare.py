@@ -32,7 +32,7 @@ COLUMNS = [
     ("path_error_free_p95_m", "path error p95 outside jams (cm)", 1e2, "{:.1f}"),
     ("free_fraction", "time outside jams (%)", 1e2, "{:.0f}"),
     ("slack_activations", "slack activations", 1.0, "{:d}"),
-    ("solve_time_median_s", "MPC solve median (ms)", 1e3, "{:.3f}"),
+    ("mpc_time_median_s", "MPC time per tick, median (ms)", 1e3, "{:.3f}"),
 ]
 
 

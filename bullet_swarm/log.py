@@ -20,7 +20,7 @@ _FIELDS = {
     "curve_distance_m": (("n",), float),
     "curve_point_m": (("n", 3), float),  # closest point of the curve C(s*, t)
     "s_star_rad": (("n",), float),
-    "solve_time_s": (("n",), float),  # wall time of the tick's n solves (one call) / n
+    "mpc_time_s": ((), float),  # wall time of the tick's MPC solves (all agents, one call)
     "slack_mps": (("n",), float),
     "solver_ok": (("n",), bool),
     "neighbours": (("n",), int),

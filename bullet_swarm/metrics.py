@@ -153,11 +153,11 @@ def summarise(log: dict, footprint_radius_m: float, dt_s: float) -> dict:
     if "downwash_impulse_Ns" in log and len(t):
         out.update(downwash(t, pos, log["curve_point_m"], log["downwash_impulse_Ns"],
                             log["downwash_hits"], dt_s))
-    st = log["solve_time_s"][np.isfinite(log["solve_time_s"])]
+    st = log["mpc_time_s"][np.isfinite(log["mpc_time_s"])]  # per tick, all agents' solves
     out.update({
-        "solve_time_median_s": float(np.median(st)) if st.size else None,
-        "solve_time_p99_s": float(np.percentile(st, 99)) if st.size else None,
-        "solve_time_max_s": float(st.max()) if st.size else None,
+        "mpc_time_median_s": float(np.median(st)) if st.size else None,
+        "mpc_time_p99_s": float(np.percentile(st, 99)) if st.size else None,
+        "mpc_time_max_s": float(st.max()) if st.size else None,
         "slack_activations": int((log["slack_mps"] > SLACK_ACTIVE_MPS).sum()),
         "solver_failures": int((~log["solver_ok"]).sum()),
     })

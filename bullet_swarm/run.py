@@ -87,9 +87,9 @@ def summary_table(summary: dict) -> str:
         ("path error mean / p95 / max",
          " / ".join(_fmt(summary.get(k), " m") for k in
                     ("path_error_mean_m", "path_error_p95_m", "path_error_max_m"))),
-        ("MPC solve median / p99",
+        ("MPC time per tick median / p99",
          " / ".join(_fmt(None if summary.get(k) is None else summary[k] * 1e3, " ms")
-                    for k in ("solve_time_median_s", "solve_time_p99_s"))),
+                    for k in ("mpc_time_median_s", "mpc_time_p99_s"))),
         ("slack activations", _fmt(summary.get("slack_activations"))),
         ("solver failures", _fmt(summary.get("solver_failures"))),
         ("contacts", _fmt(summary.get("contacts"))),

@@ -188,7 +188,7 @@ def simulate(sc: Scenario, *, progress: bool = True,
                            reference_velocities_mps=here.velocity_mps,
                            curve_distance_m=here.distance_m, curve_point_m=here.closest_m,
                            s_star_rad=here.s_star,
-                           solve_time_s=np.full(n, res.solve_time_s / n),
+                           mpc_time_s=res.solve_time_s,
                            slack_mps=res.slack_max_mps, solver_ok=res.success,
                            neighbours=[len(x) for x in nbrs], **model_row)
                 for pair in fleet.contacts():
