@@ -58,12 +58,13 @@ def select_neighbours(p_m: np.ndarray, params: AvoidanceParams) -> list[np.ndarr
 
 def swarm_rows(p_m: np.ndarray, v_mps: np.ndarray, neighbours: list[np.ndarray],
                params: AvoidanceParams, n_steps: int, dt_s: float):
-    """ORCA rows of every agent over the horizon, in one vectorised call.
+    """ORCA rows of every agent over the horizon, in one call.
 
     Neighbour lists are padded to ``max_neighbours`` slots; for each agent i, slot j and step
     k = 1..N the half-plane is ``orca.horizon_halfplanes``'s (positions propagated at constant
-    velocity), computed by the compiled ``orca.halfplane_sx`` (see :class:`_PairRows`). Returns normals (n, N, M, dims) and offsets (n, N, M) m/s; empty slots have
-    offset NaN (the MPC drops those rows).
+    velocity), computed by the compiled ``orca.halfplane_sx`` (see :class:`_PairRows`).
+    Returns normals (n, N, M, dims) and offsets (n, N, M) m/s; empty slots have offset NaN
+    (the MPC drops those rows).
     """
     n, m, d = p_m.shape[0], params.max_neighbours, params.dims
     normals = np.zeros((n, n_steps, m, max(d, 1)))

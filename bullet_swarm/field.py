@@ -82,21 +82,17 @@ def _field(jet: ca.Function, p, t, s, v_r, k_f, direction):
 
 
 # ----------------------------------------------------------------- compiled, cached per curve
-def _scalar(name):
-    return ca.SX.sym(name)
-
-
 @lru_cache(maxsize=64)
 def _closest_function(curve, warm: bool) -> ca.Function:
-    p, t, s0 = ca.SX.sym("p", 3), _scalar("t"), _scalar("s_guess")
+    p, t, s0 = ca.SX.sym("p", 3), ca.SX.sym("t"), ca.SX.sym("s_guess")
     s = _closest(curve.jet_function(), p, t, s0 if warm else None)
     return ca.Function("closest", [p, t, s0], [s])
 
 
 @lru_cache(maxsize=64)
 def _field_function(curve, warm: bool) -> ca.Function:
-    p, t, s0 = ca.SX.sym("p", 3), _scalar("t"), _scalar("s_guess")
-    v_r, k_f, direction = _scalar("v_r"), _scalar("k_f"), _scalar("direction")
+    p, t, s0 = ca.SX.sym("p", 3), ca.SX.sym("t"), ca.SX.sym("s_guess")
+    v_r, k_f, direction = ca.SX.sym("v_r"), ca.SX.sym("k_f"), ca.SX.sym("direction")
     jet = curve.jet_function()
     s = _closest(jet, p, t, s0 if warm else None)
     phi, dist, tangent, c = _field(jet, p, t, s, v_r, k_f, direction)
@@ -107,8 +103,8 @@ def _field_function(curve, warm: bool) -> ca.Function:
 def _horizon_function(curve, n_steps: int, n_agents: int) -> ca.Function:
     """(p (3), direction; shared t, dt, v_r, k_f) -> positions, velocities (3 × N+1) and the
     field's ingredients at k = 0, mapped over ``n_agents`` columns."""
-    p0, direction = ca.SX.sym("p", 3), _scalar("direction")
-    t, dt, v_r, k_f = _scalar("t"), _scalar("dt"), _scalar("v_r"), _scalar("k_f")
+    p0, direction = ca.SX.sym("p", 3), ca.SX.sym("direction")
+    t, dt, v_r, k_f = ca.SX.sym("t"), ca.SX.sym("dt"), ca.SX.sym("v_r"), ca.SX.sym("k_f")
     jet = curve.jet_function()
     p, s, pos, vel, here = p0, None, [], [], None
     for k in range(n_steps + 1):

@@ -119,8 +119,11 @@ class QuadrotorFleet:
         ``p.applyExternalForce`` act during that step only. It may instead (or as well) return
         a wrench, world frame, about each centre of mass: forces_N (n, 3) and torques_Nm
         (n, 3), which the fleet adds to the rotor wrench it applies after the hook (no extra
-        PyBullet calls). It may move bodies (``resetBasePositionAndOrientation``): the fleet's
-        wrench, body frame at the centre of mass, then acts on the body where it was put.
+        PyBullet calls); it is turned into the body frame with the attitudes of ``step_state``
+        (read before the hook). It may move bodies (``resetBasePositionAndOrientation``): the
+        fleet's wrench, body frame at the centre of mass, then acts on the body where it was
+        put; a hook that also turns a body should apply its own forces rather than return
+        them, since the returned ones would follow the old attitude.
     step_state : StepState or None
         Positions, orientations and velocities read at the start of the current (or, between
         steps, the last) physics step; None before the first step.
