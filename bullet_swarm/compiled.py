@@ -8,11 +8,11 @@ from the control loop:
   system C compiler into a shared library (:func:`build_library`, which the downwash kernels'
   hand-written C uses too) and loads it (``casadi.external``). Libraries are cached on disk
   under a hash of the source, the flags and the compiler, so only the first run on a machine
-  pays the compiler (0.3-1 s per function); later runs load in milliseconds.
-  The cache is ``$BULLET_SWARM_CACHE``, else ``$XDG_CACHE_HOME/bullet_swarm``, else
+  pays the compiler (0.3-1 s per function); later runs load in milliseconds. The cache is
+  ``$BULLET_SWARM_CACHE``, else ``$XDG_CACHE_HOME/bullet_swarm``, else
   ``~/.cache/bullet_swarm``; nothing in it is ever removed, and deleting it is always safe
-  (the next run rebuilds what it needs). Where compiling fails (no compiler, nothing writable) one
-  RuntimeWarning per function says so and CasADi's SX virtual machine evaluates the same
+  (the next run rebuilds what it needs). Where compiling fails (no compiler, nothing
+  writable) one RuntimeWarning per function says so and CasADi's SX virtual machine evaluates the same
   expressions: same numbers, 5-10x slower. FMA contraction is off, so compiled code rounds
   like the virtual machine.
 * :func:`bind` returns an evaluator that reads numpy arrays and writes numpy arrays in place
