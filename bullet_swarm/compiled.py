@@ -13,8 +13,8 @@ from the control loop:
   ``~/.cache/bullet_swarm``; nothing in it is ever removed, and deleting it is always safe
   (the next run rebuilds what it needs). Where compiling fails (no compiler, nothing
   writable) one RuntimeWarning per function says so and CasADi's SX virtual machine
-  evaluates the same expressions: same numbers, 5-10x slower. FMA contraction is off, so compiled code rounds
-  like the virtual machine.
+  evaluates the same expressions: same numbers, 5-10x slower. FMA contraction is off, so
+  compiled code rounds like the virtual machine.
 * :func:`bind` returns an evaluator that reads numpy arrays and writes numpy arrays in place
   through a function buffer: no numpy -> DM conversion, which would cost more than the
   arithmetic for these sizes. CasADi stores matrices column-major, so a (k, n) CasADi matrix is
