@@ -3,7 +3,8 @@
 This module owns the optimisation problem: the condensed double-integrator prediction, the
 cost, the input and velocity bounds, and the softened ORCA rows. It knows nothing of the field,
 of neighbours' geometry or of PyBullet: it receives numbers (measured state, reference, ORCA
-normals and offsets, previous input) and returns an acceleration command.
+normals and offsets, previous input) and returns an acceleration command. :class:`AgentMPC`
+is one agent's problem; :class:`SwarmMPC` solves every agent's own problem in one call.
 
 Decision vector z = [u(0..N−1) (3N, m/s²), σ (one slack per step, N, m/s)], with
 
