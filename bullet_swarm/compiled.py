@@ -59,6 +59,15 @@ def _compiler() -> list[str]:
     return cc
 
 
+def compiler_available() -> bool:
+    """Whether a C compiler is found (``$CC``, else ``cc`` or ``gcc``) and runs."""
+    try:
+        _target(tuple(_compiler()))
+    except RuntimeError:
+        return False
+    return True
+
+
 @functools.lru_cache(maxsize=8)
 def _target(cc: tuple) -> str:
     """What the libraries depend on besides their source: the platform and the compiler's

@@ -30,6 +30,8 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
+from . import compiled
+
 SLACK_ACTIVE_MPS = 1e-4  # a slack above this counts as an activation (solver tolerance ~1e-6)
 # Lower bound given to empty ORCA slots: always inactive (|v| <= v_max), yet finite, because
 # some solvers (PIQP) warn on every solve about rows bounded by ±inf on both sides.
@@ -161,9 +163,7 @@ class AgentMPC:
         self._P = np.zeros(self._slices[-1])
         self._z = np.zeros(nz)
         self._function = self._build(params.solver)
-        self._buffer, self._evaluate = self._function.buffer()
-        self._buffer.set_arg(0, memoryview(self._P))
-        self._buffer.set_res(0, memoryview(self._z))
+        self._buffer, self._evaluate = compiled.bind(self._function, (self._P,), (self._z,))
 
     # ------------------------------------------------------------------ building
     def _build(self, name: str) -> ca.Function:
@@ -362,9 +362,8 @@ class SwarmMPC:
         # Column-major (len, n) CasADi matrices are C-ordered (n, len) numpy arrays.
         self._P = np.zeros((self.n, int(a._slices[-1])))
         self._Z = np.zeros((self.n, a.n_u + a.n_slack))
-        self._buffer, self._evaluate = mapped.buffer()
-        self._buffer.set_arg(0, memoryview(self._P))
-        self._buffer.set_res(0, memoryview(self._Z))
+        self._mapped = mapped  # the buffer refers to it
+        self._buffer, self._evaluate = compiled.bind(mapped, (self._P,), (self._Z,))
         n_rows = a._a_shape[0]
         self._rows_batch = (a._a_rows[None, :] + n_rows * np.arange(self.n)[:, None]).ravel()
 

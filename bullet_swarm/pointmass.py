@@ -33,6 +33,6 @@ class PointMassFleet:
         self._v += a * duration_s
         self.world.set_positions(self.body_ids, self._p)
 
-    def contacts(self) -> list[tuple[int, int]]:
+    def contacts(self, positions_m=None) -> list[tuple[int, int]]:
         """Point masses have no bodies to touch; collisions are judged from distances."""
         return []

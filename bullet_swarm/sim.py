@@ -31,7 +31,7 @@ class Fleet(Protocol):
 
     def state(self) -> tuple[np.ndarray, np.ndarray]: ...
     def step(self, accel_cmd_mps2: np.ndarray, duration_s: float) -> None: ...
-    def contacts(self) -> list[tuple[int, int]]: ...
+    def contacts(self, positions_m: np.ndarray | None = None) -> list[tuple[int, int]]: ...
 
 
 @dataclass
@@ -191,9 +191,9 @@ def simulate(sc: Scenario, *, progress: bool = True,
                            mpc_time_s=res.solve_time_s,
                            slack_mps=res.slack_max_mps, solver_ok=res.success,
                            neighbours=[len(x) for x in nbrs], **model_row)
-                for pair in fleet.contacts():
-                    contacts.append((t + dt, *pair))
                 p_next, v_next = fleet.state()
+                for pair in fleet.contacts(p_next):
+                    contacts.append((t + dt, *pair))
                 if watchers:
                     info = TickInfo(t + dt, p_next, v_next, float(
                         metrics.min_horizontal_distance_series(p_next[None])[0]),

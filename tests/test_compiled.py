@@ -1,7 +1,6 @@
 """compiled.py: compiled functions equal the SX virtual machine, are cached on disk, and fall
 back to the virtual machine (with a warning) when there is no compiler."""
 
-import shutil
 import subprocess
 import sys
 
@@ -11,8 +10,7 @@ import pytest
 
 from bullet_swarm import compiled
 
-needs_cc = pytest.mark.skipif(not (shutil.which("cc") or shutil.which("gcc")),
-                              reason="no C compiler")
+needs_cc = pytest.mark.skipif(not compiled.compiler_available(), reason="no C compiler")
 
 
 def sample_function(name="sample"):

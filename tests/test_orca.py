@@ -8,7 +8,6 @@ n·v >= n·(v_i + u/2).
 from __future__ import annotations
 
 import json
-import shutil
 from pathlib import Path
 
 import numpy as np
@@ -428,7 +427,7 @@ def test_symbolic_form_equals_numpy_form(d, jit):
     sets.append((p_i, v_i, p_j, v_j, np.full(k, 0.2), np.full(k, 0.5), np.full(k, 0.05)))
     f = _symbolic(d, jit)
     if jit:  # really compiled, not the virtual-machine fallback
-        if not (shutil.which("cc") or shutil.which("gcc")):
+        if not compiled.compiler_available():
             pytest.skip("no C compiler")
         assert f.class_name() == "External"
     for p_i, v_i, p_j, v_j, r, tau, dt in sets:

@@ -4,7 +4,6 @@ saturation, the mixer's priorities, hooks and contacts."""
 from __future__ import annotations
 
 import math
-import shutil
 import xml.etree.ElementTree as ET
 
 import numpy as np
@@ -228,6 +227,7 @@ def test_contacts_reports_touching_drones_only(world):
     # 2.4 mm, at 0.110 m a 7.6 mm gap is left. Drone 3 sits 2 cm above drone 0.
     fleet = make_fleet(world, [[0, 0, 1.0], [0.100, 0, 1.0], [0.210, 0, 1.0], [0, 0, 1.02]])
     assert sorted(fleet.contacts()) == [(0, 1), (0, 3)]
+    assert sorted(fleet.contacts(fleet.state()[0])) == [(0, 1), (0, 3)]  # positions given
     p.resetBasePositionAndOrientation(fleet.body_ids[3], [0, 0, 1.5], [0, 0, 0, 1],
                                       physicsClientId=world.client)
     p.resetBasePositionAndOrientation(fleet.body_ids[1], [0.100, 0.5, 1.0], [0, 0, 0, 1],
@@ -293,8 +293,9 @@ def test_compiled_inner_loop_equals_the_numpy_reference(jit):
     assert np.sum(np.any(commanded <= PARAMS.rotor_min_rpm + 1e-3, axis=1)) > n // 20
 
     if jit:  # the compiled case must really run compiled code, not the fallback
+        from bullet_swarm import compiled
         from bullet_swarm.quadrotor.kernel import drone_functions
-        if not (shutil.which("cc") or shutil.which("gcc")):
+        if not compiled.compiler_available():
             pytest.skip("no C compiler")
         assert all(f.class_name() == "External"
                    for f in drone_functions(PARAMS, GAINS, DT_S, True))

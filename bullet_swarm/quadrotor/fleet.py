@@ -297,14 +297,17 @@ class QuadrotorFleet:
         self.step_index += 1
 
     # ----- contacts -----
-    def contacts(self) -> list[tuple[int, int]]:
+    def contacts(self, positions_m: Optional[np.ndarray] = None) -> list[tuple[int, int]]:
         """Pairs (i, j), i < j, of drones whose collision shapes touch or overlap now.
+
+        ``positions_m`` (n, 3): the current centres of mass if the caller has just read them
+        (the broad phase needs them); otherwise they are read here.
 
         Uses ``p.getClosestPoints`` on the current poses rather than ``p.getContactPoints``,
         which reports the narrow phase of the last ``stepSimulation`` (run before that step's
         integration, so one step old, and empty before the first step).
         """
-        pos = self.state()[0]
+        pos = self.state()[0] if positions_m is None else np.asarray(positions_m, float)
         reach = _BROADPHASE_FACTOR * self.params.footprint_radius_m
         dist = np.linalg.norm(pos[:, None, :] - pos[None, :, :], axis=2)
         pairs = []
