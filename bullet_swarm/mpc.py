@@ -288,12 +288,7 @@ class AgentMPC:
             ok = False
         dt = time.perf_counter() - t0
         z = self._z.copy()
-        if ok:
-            az = self.constraint_values(a_nz, z)
-            tol = FEASIBILITY_TOL
-            ok = bool(np.all(np.isfinite(z)) and np.all(az >= lba - tol)
-                      and np.all(az <= uba + tol) and np.all(z >= self._lbx - tol)
-                      and np.all(z <= self._ubx + tol))
+        ok = ok and bool(self.feasible(z[None], a_nz[None], lba[None], uba[None])[0])
         if not ok:
             self._z[:] = 0.0
             u = self._brake(v0)
@@ -304,9 +299,23 @@ class AgentMPC:
                          max(slack, 0.0), True, dt)
 
     def constraint_values(self, a_nz, z) -> np.ndarray:
-        """A·z for the nonzeros ``a_nz`` (CasADi's order)."""
-        return np.bincount(self._a_rows, weights=a_nz * z[self._a_cols],
-                           minlength=self._a_shape[0])
+        """A·z for the nonzeros ``a_nz`` (CasADi's order); with a leading batch axis
+        (b, nnz), (b, nz) -> (b, rows)."""
+        a_nz, z = np.asarray(a_nz, float), np.asarray(z, float)
+        if a_nz.ndim == 1:
+            return self.constraint_values(a_nz[None], z[None])[0]
+        b, rows = len(z), self._a_shape[0]
+        index = (self._a_rows[None, :] + rows * np.arange(b)[:, None]).ravel()
+        return np.bincount(index, weights=(a_nz * z[:, self._a_cols]).ravel(),
+                           minlength=b * rows).reshape(b, rows)
+
+    def feasible(self, z, a_nz, lba, uba) -> np.ndarray:
+        """(b,) bool: which solutions z (b, nz) are finite and within every bound and row
+        (to ``FEASIBILITY_TOL``); the softened problem is always feasible, so a violation
+        means the solver did not converge."""
+        az, tol = self.constraint_values(a_nz, z), FEASIBILITY_TOL
+        return (np.isfinite(z).all(1) & (az >= lba - tol).all(1) & (az <= uba + tol).all(1)
+                & (z >= self._lbx - tol).all(1) & (z <= self._ubx + tol).all(1))
 
 
 @dataclass
@@ -364,8 +373,6 @@ class SwarmMPC:
         self._Z = np.zeros((self.n, a.n_u + a.n_slack))
         self._mapped = mapped  # the buffer refers to it
         self._buffer, self._evaluate = compiled.bind(mapped, (self._P,), (self._Z,))
-        n_rows = a._a_shape[0]
-        self._rows_batch = (a._a_rows[None, :] + n_rows * np.arange(self.n)[:, None]).ravel()
 
     def solve(self, x0, x_ref, normals, offsets, u_prev) -> SwarmResult:
         """Every agent's next command. x0 (n, 6), x_ref (n, N, 6), normals (n, N, M, d),
@@ -386,11 +393,7 @@ class SwarmMPC:
             ok = self._solve_one_by_one()
         dt = time.perf_counter() - t0
         z = self._Z.copy()
-        az = np.bincount(self._rows_batch, weights=(a_nz * z[:, a._a_cols]).ravel(),
-                         minlength=n * a._a_shape[0]).reshape(n, -1)
-        tol = FEASIBILITY_TOL
-        ok &= (np.isfinite(z).all(1) & (az >= lba - tol).all(1) & (az <= uba + tol).all(1)
-               & (z >= a._lbx - tol).all(1) & (z <= a._ubx + tol).all(1))
+        ok &= a.feasible(z, a_nz, lba, uba)
         u_plan = z[:, :a.n_u].reshape(n, horizon, 3)
         u = np.clip(u_plan[:, 0], -self.p.u_max_mps2, self.p.u_max_mps2)
         slack = (np.maximum(z[:, a.n_u:].max(1), 0.0) if a.n_slack else np.zeros(n))
