@@ -676,6 +676,10 @@ def test_particles_expire_reach_the_ground_and_stay_bounded(world, height_m, lif
         alive = parts.live()
         assert np.all(parts.time_s - parts.field(BIRTH_T)[alive] <= lifetime_s + 1e-9)
         assert np.all(system.positions_m()[:, 2] > 0.0)
+        # the read-out of all live particles (on the stored rows, then masked) is the live
+        # particles' own, read by index: the same set, in the same order, the same places
+        np.testing.assert_allclose(system.positions_m(), parts.positions_m(alive),
+                                   rtol=0, atol=1e-12)
     assert most <= min(cap, stored_max), (most, stored_max)
     assert max(live) <= min(cap, steady), (max(live), steady)
     removed = system.removed

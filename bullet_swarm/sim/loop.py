@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
+from functools import cached_property
 from pathlib import Path
 from typing import Callable, Protocol
 
@@ -31,13 +32,17 @@ from bullet_swarm.sim.log import TrajectoryLog
 @dataclass
 class TickInfo:
     """What observers (video, recorders, viewers) see after each tick: the state at ``t_s``
-    (the end of the tick) and what the controllers decided during it. Observers only read."""
+    (the end of the tick) and what the controllers decided during it. Observers only read.
+
+    The minimum horizontal distance and the particles' positions are computed when an
+    observer first asks for them, once per tick: most ticks fall between video frames,
+    and their observers read neither."""
 
     t_s: float
     positions_m: np.ndarray
     velocities_mps: np.ndarray
-    min_horizontal_distance_m: float
-    particles_m: np.ndarray | None = None  # air particles alive, (P, 3), when downwash is on
+    #: Returns the air particles alive, (P, 3) m; None when downwash is off.
+    particle_positions: Callable[[], np.ndarray] | None = None
     #: The tick's decisions, at its start (t_s − T_s): each agent's avoidance rows
     #: (normals (n, N, M, d), offsets (n, N, M); NaN = empty), its reference over the
     #: horizon x_ref (n, N, 6) [p, v], its planned inputs (n, N, 3) m/s², and the state
@@ -47,6 +52,16 @@ class TickInfo:
     reference: np.ndarray | None = None
     plan_mps2: np.ndarray | None = None
     plan_start: np.ndarray | None = None
+
+    @cached_property
+    def min_horizontal_distance_m(self) -> float:
+        """The smallest horizontal distance between two agents at ``t_s``, m."""
+        return metrics.min_horizontal_distance(self.positions_m)
+
+    @cached_property
+    def particles_m(self) -> np.ndarray | None:
+        """The air particles alive at ``t_s``, (P, 3) m; None when downwash is off."""
+        return None if self.particle_positions is None else self.particle_positions()
 
 
 @dataclass
@@ -195,8 +210,7 @@ def simulate(sc: Scenario, *, progress: bool = True,
                         contacts.append((t + dt, *pair))
                     if watchers:
                         info = TickInfo(t + dt, p_next, v_next,
-                                        metrics.min_horizontal_distance(p_next),
-                                        particles.positions_m() if particles is not None
+                                        particles.positions_m if particles is not None
                                         else None, rows=rows, reference=x_ref,
                                         plan_mps2=res.u_plan_mps2,
                                         plan_start=np.concatenate([p, v], axis=1))

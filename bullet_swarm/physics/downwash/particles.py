@@ -129,8 +129,15 @@ class Particles:
     def positions_m(self, index: np.ndarray | None = None) -> np.ndarray:
         """(P, 3) positions at ``time_s``, world frame, of the live particles or of the stored
         particles at ``index`` (a particle not yet born is on its disc)."""
-        d, s = self._columns(index)
-        return (d[OX:OZ + 1] + s * d[DX:DZ + 1]).T
+        if index is not None:
+            d, s = self._columns(index)
+            return (d[OX:OZ + 1] + s * d[DX:DZ + 1]).T
+        # All the stored particles, on views of their rows (no gather of the 21 fields), then
+        # the live ones' three coordinates: the same numbers, elementwise, as gathering first.
+        d = self.data[:, : self.n]
+        s = distance_at(self.time_s - d[BIRTH_T], d[U0], d[CORE], d[Q], d[CORE2], d[CORE_T])
+        xyz = d[OX:OZ + 1] + s * d[DX:DZ + 1]
+        return xyz[:, (d[DEATH_T] > self.time_s) & (d[BIRTH_T] <= self.time_s)].T
 
     def velocities_mps(self, index: np.ndarray | None = None) -> np.ndarray:
         """(P, 3) velocities at ``time_s``, world frame (live particles, or those at ``index``)."""
