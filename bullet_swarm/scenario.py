@@ -26,12 +26,13 @@ from bullet_swarm.config import (PYTHON_SOURCE, AgentsConfig, AvoidanceConfig, F
 from bullet_swarm.method.curves import CircleCurve, Curve
 from bullet_swarm.method.neighbours import nearest_within
 from bullet_swarm.physics.downwash.params import DownwashParams
+from bullet_swarm.physics.wind import WindConfig
 
 __all__ = ["Scenario", "ScenarioError", "from_dict", "load", "resolve_path", "to_dict",
            "with_overrides"]
 
 #: Top-level keys that are sections (tables) rather than values.
-SECTIONS = ("curve", "agents", "field", "mpc", "avoidance", "video", "downwash")
+SECTIONS = ("curve", "agents", "field", "mpc", "avoidance", "video", "downwash", "wind")
 #: A scenario's name becomes a folder name: letters, digits and ._- only, not starting with
 #: . or - (no hidden folder, no option-like name, no path), at most 64 characters.
 NAME_PATTERN = re.compile(r"[A-Za-z0-9_][A-Za-z0-9._-]{0,63}")
@@ -67,6 +68,7 @@ class Scenario(Section):
     avoidance: AvoidanceConfig = dataclasses.field(default_factory=AvoidanceConfig)
     video: VideoConfig = dataclasses.field(default_factory=VideoConfig)
     downwash: DownwashParams = dataclasses.field(default_factory=DownwashParams)
+    wind: WindConfig = dataclasses.field(default_factory=WindConfig)
     source: str = dataclasses.field(default=PYTHON_SOURCE, compare=False,
                                     metadata={"internal": True})
 

@@ -39,8 +39,10 @@ class Capabilities:
     attitude: bool = False
     """``attitude_xyzw()`` -> (n, 4) unit quaternions, x y z w, body -> world."""
     rotors: bool = False
-    """``rotor_speeds_rpm()`` (n, 4), ``rotor_thrusts_N()`` (n, 4), and ``airframe`` (the
-    constants: ``rotor_positions_m`` (4, 3) body frame, ``prop_radius_m``, ...)."""
+    """``rotor_speeds_rpm()`` (n, 4), ``rotor_thrusts_N()`` (n, 4), ``airframe`` (the
+    constants: ``rotor_positions_m`` (4, 3) body frame, ``prop_radius_m``, ...) and ``air``
+    (the moving air the rotors blow into, a :class:`bullet_swarm.physics.wind.Wind`, or None
+    for still air)."""
     force_sources: bool = False
     """``add_force_source(source)`` works (otherwise it raises TypeError)."""
 

@@ -23,7 +23,9 @@ def point_mass(world, scenario, colors: np.ndarray):
 def quadrotor(world, scenario, colors: np.ndarray):
     """Rigid-body Crazyflie 2.1 quadrotors flown by the geometric attitude controller."""
     from bullet_swarm.models.quadrotor.fleet import QuadrotorFleet
-    return QuadrotorFleet(world, scenario.start_positions(), colors)
+    from bullet_swarm.physics.wind import wind_of
+    return QuadrotorFleet(world, scenario.start_positions(), colors,
+                          air=wind_of(scenario.wind, scenario.seed, world.physics_hz))
 
 
 POINT_MASS = Model(point_mass, steps_physics=False, rotors=False)

@@ -53,6 +53,7 @@ from bullet_swarm.models.quadrotor.control import (ControllerGains, GeometricCon
 from bullet_swarm.models.quadrotor.kernel import STATE_SIZE, CompiledStep, reference_step
 from bullet_swarm.models.quadrotor.params import URDF_PATH, CrazyflieParams
 from bullet_swarm.models.quadrotor.rotors import MotorLag, rotor_thrusts_N, yaw_reaction_torque_Nm
+from bullet_swarm.physics.wind import Wind, WindDrag
 from bullet_swarm.physics.world import World
 
 __all__ = ["QuadrotorFleet", "StepState", "Wrench"]
@@ -100,6 +101,9 @@ class QuadrotorFleet:
     params : CrazyflieParams
         The airframe (kept as ``airframe``).
     gains : ControllerGains
+    air : Wind or None
+        The moving air it flies in (bullet_swarm/physics/wind.py): its drag is added as the
+        first force source, and the air particles are carried by it. None: still air.
     per_rotor_reference : bool
         For tests only: run the inner loop in numpy (``kernel.reference_step``) and apply each
         rotor's thrust at its position plus the yaw torque (5 PyBullet calls per drone, before
@@ -111,6 +115,8 @@ class QuadrotorFleet:
         Attitude, rotors and force sources.
     airframe : CrazyflieParams
         The drones' constants (rotor positions, propeller radius, mass, ...).
+    air : Wind or None
+        The moving air (None: still air).
     controller : GeometricController
         The inner loop (its gains, mixer and derived matrices).
     n : int
@@ -127,7 +133,7 @@ class QuadrotorFleet:
     def __init__(self, world: World, positions_m: np.ndarray, colors: np.ndarray,
                  params: CrazyflieParams = CrazyflieParams(),
                  gains: ControllerGains = ControllerGains(), *,
-                 per_rotor_reference: bool = False) -> None:
+                 per_rotor_reference: bool = False, air: Optional[Wind] = None) -> None:
         positions_m = np.asarray(positions_m, dtype=float)
         colors = np.asarray(colors, dtype=float)
         if positions_m.ndim != 2 or positions_m.shape[1] != 3:
@@ -171,6 +177,10 @@ class QuadrotorFleet:
         self._sources: list[ForceSource] = []
         self.step_index = 0
         self._rotor_pos_body = params.rotor_positions_m          # (4, 3)
+        self.air = air
+        if air is not None:                 # the first source: the drag of the moving air
+            self.add_force_source(WindDrag(air, np.full(n, params.drag_coeff_xy),
+                                           np.full(n, params.drag_coeff_z)))
 
     # ----- the ground -----
     def _gate_ground(self, z_m: np.ndarray) -> None:
@@ -243,14 +253,20 @@ class QuadrotorFleet:
     # ----- log -----
     def log_fields(self) -> LogFields:
         """Per-drone log arrays: attitude_xyzw (n, 4), rotor_speeds_rpm (n, 4) and
-        rotor_thrusts_N (n, 4)."""
-        return dict(_LOG_FIELDS)
+        rotor_thrusts_N (n, 4); in moving air also wind_mps (3,), the air's velocity."""
+        fields = dict(_LOG_FIELDS)
+        if self.air is not None:
+            fields["wind_mps"] = ((3,), float)
+        return fields
 
     def log_row(self) -> dict[str, np.ndarray]:
         """Their values now: the attitudes read now, the rotor speeds and thrusts of the last
-        physics step."""
-        return {"attitude_xyzw": self.attitude_xyzw(), "rotor_speeds_rpm": self.rotor_speeds_rpm(),
-                "rotor_thrusts_N": self.rotor_thrusts_N()}
+        physics step (and the wind over the coming one)."""
+        row = {"attitude_xyzw": self.attitude_xyzw(), "rotor_speeds_rpm": self.rotor_speeds_rpm(),
+               "rotor_thrusts_N": self.rotor_thrusts_N()}
+        if self.air is not None:
+            row["wind_mps"] = self.air.velocity_mps(self.step_index).copy()
+        return row
 
     # ----- stepping -----
     def steps_for(self, duration_s: float) -> int:

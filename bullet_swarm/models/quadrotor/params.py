@@ -62,6 +62,16 @@ class CrazyflieParams:
     motor_tau_down_s: float = 0.025
     """... and when it slows down (no active braking: only aerodynamic drag slows it)."""
 
+    # --- rotor drag in moving air (bullet_swarm/physics/wind.py): F_body = −diag(k_xy, k_xy,
+    # k_z)·Σ|ω_i|·Rᵀ(v − W), ω in rad/s. The Crazyflie 2.0's identified coefficients: J. Förster,
+    # "System Identification of the Crazyflie 2.0 Nano Quadrocopter", BSc thesis, ETH Zürich
+    # 2015 (research-collection.ethz.ch, handle 20.500.11850/214143), as gym-pybullet-drones'
+    # cf2x.urdf also lists them (drag_coeff_xy, drag_coeff_z). ---
+    drag_coeff_xy: float = 9.1785e-7
+    """k_xy, N per (m/s of air-relative velocity) per (rad/s of summed rotor speed)."""
+    drag_coeff_z: float = 10.311e-7
+    """k_z, the same along body z."""
+
     gravity_mps2: float = GRAVITY_MPS2
 
     def __post_init__(self) -> None:

@@ -110,6 +110,10 @@ class Particles:
         self.n = 0
         self.data = np.zeros((N_FIELDS, self.capacity))
         self.time_s = 0.0
+        #: In moving air: D(time_s) (3,), the air's displacement since t = 0, and W (3,), its
+        #: velocity then (see :func:`to_air_frame`); None in still air.
+        self.drift_m: np.ndarray | None = None
+        self.air_mps: np.ndarray | None = None
 
     def field(self, row: int) -> np.ndarray:
         """View of one field of the stored particles, (n,)."""
@@ -131,18 +135,26 @@ class Particles:
         particles at ``index`` (a particle not yet born is on its disc)."""
         if index is not None:
             d, s = self._columns(index)
-            return (d[OX:OZ + 1] + s * d[DX:DZ + 1]).T
-        # All the stored particles, on views of their rows (no gather of the 21 fields), then
-        # the live ones' three coordinates: the same numbers, elementwise, as gathering first.
-        d = self.data[:, : self.n]
-        s = distance_at(self.time_s - d[BIRTH_T], d[U0], d[CORE], d[Q], d[CORE2], d[CORE_T])
-        xyz = d[OX:OZ + 1] + s * d[DX:DZ + 1]
-        return xyz[:, (d[DEATH_T] > self.time_s) & (d[BIRTH_T] <= self.time_s)].T
+            xyz = d[OX:OZ + 1] + s * d[DX:DZ + 1]
+        else:
+            # All the stored particles, on views of their rows (no gather of the 21 fields),
+            # then the live ones' three coordinates: the same numbers, elementwise, as
+            # gathering first.
+            d = self.data[:, : self.n]
+            s = distance_at(self.time_s - d[BIRTH_T], d[U0], d[CORE], d[Q], d[CORE2], d[CORE_T])
+            xyz = d[OX:OZ + 1] + s * d[DX:DZ + 1]
+            xyz = xyz[:, (d[DEATH_T] > self.time_s) & (d[BIRTH_T] <= self.time_s)]
+        if self.drift_m is not None:                 # from the air's frame to the world's
+            xyz = xyz + self.drift_m[:, None]
+        return xyz.T
 
     def velocities_mps(self, index: np.ndarray | None = None) -> np.ndarray:
         """(P, 3) velocities at ``time_s``, world frame (live particles, or those at ``index``)."""
         d, s = self._columns(index)
-        return (speed_at(s, d[U0], d[CORE]) * d[DX:DZ + 1]).T
+        v = speed_at(s, d[U0], d[CORE]) * d[DX:DZ + 1]
+        if self.air_mps is not None:                 # carried by the air
+            v = v + self.air_mps[:, None]
+        return v.T
 
     def masses_kg(self, index: np.ndarray | None = None) -> np.ndarray:
         """(P,) masses m = |p| / u at ``time_s``: the emitted air plus the air entrained since
@@ -190,6 +202,22 @@ class Particles:
         tail[index[index >= new_n] - new_n] = False
         self.data[:, holes] = self.data[:, new_n + np.flatnonzero(tail)]
         self.n = new_n
+
+
+def to_air_frame(new: np.ndarray, drift_at_birth_m: np.ndarray) -> None:
+    """Put new particle columns (N_FIELDS, k), made in the world frame by :func:`emit`, into
+    the frame of air moving by D(t) = ∫₀ᵗ W (bullet_swarm/physics/wind.py), in place:
+    o ← o − D(t_birth) (``drift_at_birth_m`` (k, 3)), and the line features o·d, |o|² with it.
+
+    A parcel of air born at t_b is at o + s(t − t_b)·d + D(t) − D(t_b) at t: in the air's
+    frame it moves on its straight line as in still air, so transport, the cull and the
+    wake-up schedule stay as they are, fed with the drones' centres in that frame (system.py)
+    and read back by adding D(t) (:attr:`Particles.drift_m`). The ground time stays that of
+    the world-frame line (the wind's vertical part, turbulence only, is left out of it)."""
+    origin = new[OX:OZ + 1]
+    origin -= drift_at_birth_m.T
+    new[OD] = (origin * new[DX:DZ + 1]).sum(axis=0)
+    new[OO] = (origin * origin).sum(axis=0)
 
 
 class EmissionConstants(NamedTuple):

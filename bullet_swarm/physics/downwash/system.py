@@ -44,8 +44,8 @@ from bullet_swarm.models.base import LogFields, StepState, Wrench
 from bullet_swarm.physics.downwash import cull, hits, native
 from bullet_swarm.physics.downwash.params import DownwashParams
 from bullet_swarm.physics.downwash.particles import (ABSORBED, CHECK_T, CORE, DEATH_T, DX, DZ, FATE,
-                                             MOMENTUM, U0, Particles, emission_constants, emit,
-                                             speed_at)
+                                             MOMENTUM, U0, BIRTH_T, Particles,
+                                             emission_constants, emit, speed_at, to_air_frame)
 from bullet_swarm.models.quadrotor.control import quat_to_rotmat
 
 _REASONS = ("expired", "ground", "hit", "obstacle", "capped")
@@ -125,7 +125,11 @@ class ParticleSystem:
         self._rotor_body = fleet.airframe.rotor_positions_m        # (4, 3) body frame
         self._emission = emission_constants(params, fleet.airframe.prop_radius_m)
         self._credit = 0.0
-        self._speed_bound = params.max_drone_speed_mps
+        # The moving air (bullet_swarm/physics/wind.py), or None: still air. See _start_window.
+        self._air = fleet.air
+        self._speed_floor = params.max_drone_speed_mps + (
+            self._air.speed_bound_mps if self._air is not None else 0.0)
+        self._speed_bound = self._speed_floor
         self._prev_pos: Optional[np.ndarray] = None
         self._prev_step: Optional[int] = None
         self._window_end = -1                  # step index at which the current window ends
@@ -206,7 +210,22 @@ class ParticleSystem:
         t_end = t_start + steps * dt
         pos, quats = state.positions_m, state.quaternions_xyzw
         twist = (state.velocities_mps, state.angular_velocities_radps)
-        self._guard_speed_bound(pos, step_index, t_start)
+        # In moving air the particles are stored in the air's frame (origins o − D(t_birth),
+        # D = ∫W, wind.py): there they still move on straight lines, so the cull runs
+        # unchanged on the drones' centres in that frame, c − D(t_start), which move at
+        # v − W (the guard measures that speed), with the radius grown by the air's motion
+        # over the window (the rays span the particles' world-frame motion, which adds
+        # D(t) − D(t_start)). The rays go back to the world frame, and an absorbed particle
+        # moves at its jet velocity plus W: the impulse m·(u·d + W − v_point) is the still-air
+        # formula with the drone's velocity taken relative to the air.
+        centres, radius, air = pos, params.cull_radius_m, self._air
+        if air is not None:
+            drift = air.displacement_m(np.array([t_start, t_end]))
+            centres = pos - drift[0]
+            moved = drift[1] - drift[0]
+            radius = radius + math.sqrt(float(moved @ moved))
+            twist = (twist[0] - moved / (t_end - t_start), twist[1])
+        self._guard_speed_bound(centres, step_index, t_start)
         if step_index >= self._emit_end:
             every = params.emission_period_steps
             emit_steps = every - step_index % every
@@ -217,12 +236,17 @@ class ParticleSystem:
             self.removed["ground"] += grounded
             self._emit(pos, quats, step_index, t_start, emit_steps * dt)
         parts.time_s = t_end
+        if air is not None:
+            parts.drift_m, parts.air_mps = drift[1], moved / (t_end - t_start)
         self.profile["windows"] += 1
 
         self._wrench = None
-        rays = self._window(pos, t_start, t_end, self._speed_bound, params.cull_radius_m)
+        rays = self._window(centres, t_start, t_end, self._speed_bound, radius)
         if rays is None:
             return
+        if air is not None:
+            rays = rays._replace(start_m=rays.start_m + drift[0][:, None],
+                                 end_m=rays.end_m + drift[1][:, None])
         struck = self._hit(pos, twist, rays)
         if struck is None:
             return
@@ -259,7 +283,7 @@ class ParticleSystem:
                 self.particles.field(CHECK_T)[:] = t_start
                 self._speed_bound = 2.0 * fastest
             else:
-                self._speed_bound = max(self.params.max_drone_speed_mps, min(v, 2.0 * fastest))
+                self._speed_bound = max(self._speed_floor, min(v, 2.0 * fastest))
         self._prev_pos, self._prev_step = pos, step_index
 
     def _emit(self, pos: np.ndarray, quats: np.ndarray, step_index: int, t_start: float,
@@ -279,6 +303,8 @@ class ParticleSystem:
         birth = t_start + period_s * self.rng.random(len(drone) * per_rotor)
         new = emit(hubs, rot, thrust[drone, rotor], drone, thrust.sum(axis=1)[drone],
                    per_rotor, birth, step_index, self._emission, self.rng, self._kernels)
+        if self._air is not None:
+            to_air_frame(new, self._air.displacement_m(new[BIRTH_T]))
         self.removed["capped"] += self.particles.append(new)
         self.emitted += new.shape[1]
 

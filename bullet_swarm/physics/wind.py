@@ -1,0 +1,282 @@
+"""The moving air: a steady wind plus Dryden turbulence, and the drag it puts on the drones.
+
+Owns the scenario's ``[wind]`` section (:class:`WindConfig`, off by default), the air's
+velocity over time (:class:`Wind`) and its two effects' inputs:
+
+* the drag on the quadrotors, a :class:`~bullet_swarm.models.base.ForceSource`
+  (:class:`WindDrag`): rotor drag linear in the air-relative velocity and in the rotor speeds,
+  F_body = −diag(k_xy, k_xy, k_z)·Σ|ω_i|·Rᵀ(v − W), with the coefficients of each airframe
+  (bullet_swarm/models/quadrotor/params.py, where their source is given);
+* the advection of the air particles (bullet_swarm/physics/downwash/system.py): the wind is
+  uniform in space, so a parcel of air born at t_b has moved D(t) − D(t_b) with the wind by t,
+  D(t) = ∫₀ᵗ W dt' (:meth:`Wind.displacement_m`), on top of its own jet motion.
+
+The wind is one velocity W(t) for the whole scene (world frame, m/s), held constant over each
+physics step: W = W_mean + R_mean·(u_g, v_g, w_g), the gusts along the mean wind's horizontal
+direction (u), across it (v) and vertical (w).
+
+Turbulence: the Dryden model of MIL-F-8785C (1980, §3.7.2) and MIL-HDBK-1797 (1997, §4.9.3),
+low-altitude form (h < 1000 ft), whose spectra are rational, so white noise through a linear
+filter gives them exactly:
+
+  Φ_u(ω) = σ_u² (2L_u/(πV)) / (1 + (L_u ω/V)²),
+  Φ_v(ω) = σ_v² (L_v/(πV)) (1 + 3(L_v ω/V)²) / (1 + (L_v ω/V)²)²   (and w with σ_w, L_w),
+
+i.e. the shaping filters H_u(s) ∝ 1/(1 + T_u s) and H_v(s) ∝ (1 + √3 T_v s)/(1 + T_v s)²,
+T = L/V; their autocorrelations are σ_u² e^{−τ/T_u} and σ_v² (1 − τ/(2T_v)) e^{−τ/T_v}.
+Intensities and scales at height h (in feet, as the standard writes them), from the wind speed
+at 20 ft, W20: σ_w = 0.1·W20, σ_u = σ_v = σ_w / (0.177 + 0.000823 h)^0.4, L_w = h,
+L_u = L_v = h / (0.177 + 0.000823 h)^1.2. V, the speed at which the frozen turbulence field
+sweeps past (Taylor's hypothesis), is the mean wind's speed here (the drones hover or fly
+slowly) unless ``turbulence_speed_mps`` sets it.
+
+The filters are discretised exactly for the physics step (our implementation, not a copy of
+any library's): each is a linear system ẋ = A x + B n, y = C x in controllable form; with its
+stationary covariance P (A P + P Aᵀ + B Bᵀ = 0) the step is x ← e^{A dt} x + chol(P − e^{A dt} P
+e^{Aᵀ dt}) ξ with ξ standard normal, started from the stationary law N(0, P), and C is scaled so
+that Var y = σ²: the sampled sequence has the Dryden autocorrelation at every lag, for any step.
+The draws come from numpy's ``default_rng([seed, WIND_STREAM])``: the scenario's seed, a stream
+of its own.
+
+Pure numpy and scipy: importing this module imports no PyBullet.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+import scipy.linalg
+
+from bullet_swarm.config import PYTHON_SOURCE, ScenarioError, Section, option
+from bullet_swarm.models.base import LogFields, StepState, Wrench
+
+#: The wind's random stream, beside the scenario's seed (``default_rng([seed, WIND_STREAM])``).
+WIND_STREAM = 0x57494E44
+#: Feet per metre (the Dryden low-altitude formulas are written in feet).
+FT_PER_M = 1.0 / 0.3048
+#: Physics steps of wind drawn at a time (the sequence does not depend on it).
+CHUNK_STEPS = 1024
+#: Standard deviations of the gusts covered by :attr:`Wind.speed_bound_mps`.
+BOUND_SIGMAS = 4.0
+#: rpm → rad/s.
+RAD_PER_S_PER_RPM = 2.0 * math.pi / 60.0
+
+
+@dataclass(frozen=True)
+class WindConfig(Section):
+    """``[wind]``: a steady wind and its Dryden turbulence (off by default)."""
+
+    enabled: bool = option(False, "moving air: drag on the quadrotors and advection of the "
+                           "air particles (point masses feel nothing)")
+    mean_mps: tuple[float, ...] = option((0.0, 0.0, 0.0), "steady wind velocity [x, y, z], "
+                                         "world frame, m/s", length=3)
+    turbulence_w20_mps: float = option(0.0, "Dryden turbulence: the wind speed at 20 ft that "
+                                       "sets its intensity (σ_w = 0.1·W20, MIL-F-8785C); 0: none",
+                                       lo=0.0, hi=30.0)
+    height_m: float = option(1.5, "height at which the turbulence's intensities and scales are "
+                             "taken (the drones' flight level), m", lo=0.3, hi=300.0)
+    turbulence_speed_mps: float = option(0.0, "speed V at which the frozen turbulence sweeps "
+                                         "past, m/s; 0: the mean wind's speed", lo=0.0, hi=50.0)
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if any(abs(c) > 30.0 for c in self.mean_mps):
+            raise ScenarioError(PYTHON_SOURCE, "mean_mps", self.mean_mps,
+                                "each component must be within [-30, 30] m/s")
+        if self.turbulence_w20_mps > 0.0 and self.sweep_speed_mps <= 0.0:
+            raise ScenarioError(PYTHON_SOURCE, "turbulence_speed_mps", self.turbulence_speed_mps,
+                                "must be > 0 when there is turbulence and no mean wind "
+                                "(the filters' time scales are L/V)")
+
+    @property
+    def sweep_speed_mps(self) -> float:
+        """V of the Dryden filters: ``turbulence_speed_mps``, or the mean wind's speed."""
+        return self.turbulence_speed_mps or float(np.linalg.norm(self.mean_mps))
+
+
+@dataclass(frozen=True)
+class DrydenScales:
+    """Intensities σ (m/s) and scale lengths L (m) of the u, v, w gusts (MIL-F-8785C)."""
+
+    sigma_mps: tuple[float, float, float]
+    length_m: tuple[float, float, float]
+
+
+def dryden_scales(w20_mps: float, height_m: float) -> DrydenScales:
+    """The low-altitude Dryden intensities and scales at ``height_m`` for W20 (module
+    docstring; the formulas take h in feet)."""
+    h_ft = height_m * FT_PER_M
+    base = 0.177 + 0.000823 * h_ft
+    sigma_w = 0.1 * w20_mps
+    sigma_uv = sigma_w / base ** 0.4
+    l_uv = h_ft / base ** 1.2 / FT_PER_M
+    return DrydenScales((sigma_uv, sigma_uv, sigma_w), (l_uv, l_uv, height_m))
+
+
+def dryden_autocorrelation(lag_s: np.ndarray, sigma_mps: float, time_scale_s: float,
+                           longitudinal: bool) -> np.ndarray:
+    """The Dryden gust's autocorrelation at ``lag_s``: σ² e^{−τ/T} (u), σ² (1 − τ/(2T))
+    e^{−τ/T} (v, w), T = L/V (the Fourier pair of the spectra in the module docstring)."""
+    tau = np.abs(np.asarray(lag_s, dtype=float)) / time_scale_s
+    shape = np.exp(-tau) if longitudinal else (1.0 - 0.5 * tau) * np.exp(-tau)
+    return sigma_mps ** 2 * shape
+
+
+class _Filter:
+    """One Dryden shaping filter, discretised exactly for ``dt_s`` (module docstring)."""
+
+    def __init__(self, sigma_mps: float, time_scale_s: float, longitudinal: bool,
+                 dt_s: float) -> None:
+        t = time_scale_s
+        if longitudinal:                     # 1 / (1 + T s)
+            a, b, c = np.array([[-1.0 / t]]), np.array([[1.0]]), np.array([1.0])
+        else:                                # (1 + √3 T s) / (1 + T s)²
+            a = np.array([[0.0, 1.0], [-1.0 / t ** 2, -2.0 / t]])
+            b = np.array([[0.0], [1.0]])
+            c = np.array([1.0, math.sqrt(3.0) * t]) / t ** 2
+        cov = scipy.linalg.solve_continuous_lyapunov(a, -b @ b.T)
+        cov = 0.5 * (cov + cov.T)
+        self.c = c * (sigma_mps / math.sqrt(c @ cov @ c))
+        self.step = scipy.linalg.expm(a * dt_s)
+        noise = cov - self.step @ cov @ self.step.T
+        self.noise = np.linalg.cholesky(0.5 * (noise + noise.T) + 1e-300 * np.eye(len(c)))
+        self.start = np.linalg.cholesky(cov)
+        self.size = len(c)
+
+
+class Wind:
+    """The air's velocity W at every physics step and its running integral D.
+
+    Parameters
+    ----------
+    config : WindConfig
+    seed : int
+        The scenario's seed (the gusts' stream: ``default_rng([seed, WIND_STREAM])``).
+    dt_s : float
+        The physics step: W is held over each one.
+
+    The sequence is drawn lazily, :data:`CHUNK_STEPS` steps at a time, always in the same
+    order: the same seed gives the same wind however far or often it is asked for.
+    """
+
+    def __init__(self, config: WindConfig, seed: int, dt_s: float) -> None:
+        self.config = config
+        self.dt_s = float(dt_s)
+        self.mean_mps = np.array(config.mean_mps, dtype=float)
+        horizontal = self.mean_mps[:2]
+        norm = float(np.linalg.norm(horizontal))
+        ux, uy = (horizontal / norm) if norm > 0.0 else (1.0, 0.0)
+        #: columns: the gusts' u (along the mean wind), v (across it, to its left), w (up)
+        self.gust_axes = np.array([[ux, -uy, 0.0], [uy, ux, 0.0], [0.0, 0.0, 1.0]])
+        self.scales = dryden_scales(config.turbulence_w20_mps, config.height_m)
+        self._filters: list[_Filter] = []
+        if config.turbulence_w20_mps > 0.0:
+            v = config.sweep_speed_mps
+            self._filters = [_Filter(s, length / v, k == 0, self.dt_s) for k, (s, length) in
+                             enumerate(zip(self.scales.sigma_mps, self.scales.length_m))]
+        self._rng = np.random.default_rng([int(seed), WIND_STREAM])
+        self._states = [f.start @ self._rng.standard_normal(f.size) for f in self._filters]
+        self._velocity = np.empty((0, 3))
+        self._displacement = np.zeros((1, 3))        # D at the start of each step
+        self.speed_bound_mps = float(np.linalg.norm(self.mean_mps)) + BOUND_SIGMAS * math.sqrt(
+            sum(s * s for s in self.scales.sigma_mps)) * (config.turbulence_w20_mps > 0.0)
+        """|W| stays below this but with a probability of ~1e-4 per independent draw (the
+        particles' cull takes it as the air's part of the relative speed; its guard raises
+        the bound when a faster gust comes)."""
+
+    # ----- drawing -----
+    def _draw(self) -> None:
+        steps = CHUNK_STEPS
+        gusts = np.zeros((steps, 3))
+        if self._filters:
+            noise = self._rng.standard_normal((steps, sum(f.size for f in self._filters)))
+            col = 0
+            for k, f in enumerate(self._filters):
+                x, step, mix = self._states[k], f.step, f.noise
+                xi = noise[:, col:col + f.size] @ mix.T
+                out = np.empty(steps)
+                for i in range(steps):
+                    out[i] = f.c @ x
+                    x = step @ x + xi[i]
+                self._states[k] = x
+                gusts[:, k] = out
+                col += f.size
+        velocity = self.mean_mps + gusts @ self.gust_axes.T
+        start = self._displacement[-1]
+        displacement = start + np.cumsum(velocity * self.dt_s, axis=0)
+        self._velocity = np.vstack([self._velocity, velocity])
+        self._displacement = np.vstack([self._displacement, displacement])
+
+    def _ensure(self, steps: int) -> None:
+        while len(self._velocity) < steps:
+            self._draw()
+
+    # ----- read-outs -----
+    def velocity_mps(self, step_index: int) -> np.ndarray:
+        """W (3,) over physics step ``step_index`` (world frame)."""
+        self._ensure(step_index + 1)
+        return self._velocity[step_index]
+
+    def velocities_mps(self, steps: int) -> np.ndarray:
+        """W (steps, 3) over the first ``steps`` physics steps (a copy)."""
+        self._ensure(steps)
+        return self._velocity[:steps].copy()
+
+    def displacement_m(self, t_s) -> np.ndarray:
+        """D(t) = ∫₀ᵗ W (shape of ``t_s`` + (3,)), m: piecewise linear, exact for W held per
+        step; times before 0 give 0."""
+        t = np.maximum(np.asarray(t_s, dtype=float), 0.0)
+        k = np.floor(t / self.dt_s).astype(np.int64)
+        self._ensure(int(k.max(initial=0)) + 1)
+        into = (t - k * self.dt_s)[..., None]
+        return self._displacement[k] + self._velocity[k] * into
+
+
+class WindDrag:
+    """The wind's drag on a fleet of quadrotors, a force source (``fleet.add_force_source``).
+
+    F_body = −diag(k_xy, k_xy, k_z)·Σ|ω_i|·Rᵀ(v − W) at the centre of mass, no torque: the
+    linear rotor-drag model identified for the Crazyflie (coefficients per airframe in
+    bullet_swarm/models/quadrotor/params.py, with their source). ``drag_xy`` and ``drag_z``
+    (n,) are each drone's k_xy and k_z, N/(m/s)/(rad/s).
+    """
+
+    moves_bodies = False
+
+    def __init__(self, wind: Wind, drag_xy: Sequence[float], drag_z: Sequence[float]) -> None:
+        self.wind = wind
+        self._k = np.column_stack([drag_xy, drag_xy, drag_z]).astype(float)   # (n, 3)
+        # (imported here: the quadrotor package imports this module)
+        from bullet_swarm.models.quadrotor.control import quat_to_rotmat
+        self._rotmat = quat_to_rotmat
+
+    def wrench(self, fleet, step_index: int, state: StepState) -> Wrench:
+        """This step's drag (world frame forces (n, 3), zero torques)."""
+        rot = self._rotmat(state.quaternions_xyzw)                  # (n, 3, 3) body → world
+        relative = state.velocities_mps - self.wind.velocity_mps(step_index)
+        omega_sum = fleet.rotor_speeds_rpm().sum(axis=1) * RAD_PER_S_PER_RPM
+        body = np.einsum("nji,nj->ni", rot, relative)                 # Rᵀ (v − W)
+        body *= -self._k * omega_sum[:, None]
+        force = np.einsum("nij,nj->ni", rot, body)
+        return force, np.zeros_like(force)
+
+    def log_fields(self) -> LogFields:
+        """None: the fleet logs the wind (``wind_mps``)."""
+        return {}
+
+    def log_row(self) -> dict[str, np.ndarray]:
+        return {}
+
+
+def wind_of(config: WindConfig, seed: int, physics_hz: float) -> Wind | None:
+    """The scenario's wind, or None when ``[wind]`` is off (still air)."""
+    if not config.enabled:
+        return None
+    return Wind(config, seed, 1.0 / physics_hz)
+
+
+__all__ = ["DrydenScales", "Wind", "WindConfig", "WindDrag", "dryden_autocorrelation",
+           "dryden_scales", "wind_of"]

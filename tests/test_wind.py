@@ -1,0 +1,226 @@
+"""Wind (bullet_swarm/physics/wind.py): the Dryden turbulence's statistics, the drag on a
+drone, the air particles carried downwind (the wake's drift below a drone, its hits on a drone
+below), the compiled and numpy particle code in moving air, and still air unchanged."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pybullet as p
+import pytest
+
+from bullet_swarm.config import ScenarioError
+from bullet_swarm.models.quadrotor import CrazyflieParams, QuadrotorFleet
+from bullet_swarm.physics.downwash import DownwashParams
+from bullet_swarm.physics.downwash.particles import EMITTER as EMITTER_ROW
+from bullet_swarm.physics.downwash.particles import Particles
+from bullet_swarm.physics.downwash.system import ParticleSystem
+from bullet_swarm.physics.wind import (RAD_PER_S_PER_RPM, Wind, WindConfig,
+                                       dryden_autocorrelation, dryden_scales)
+from bullet_swarm.physics.world import World, agent_colors
+
+CF = CrazyflieParams()
+DW = DownwashParams()
+HZ = 240.0
+
+
+# ----- turbulence -----
+
+def _autocorrelation(x: np.ndarray, lags: np.ndarray) -> np.ndarray:
+    x = x - x.mean()
+    return np.array([np.mean(x[: len(x) - k] * x[k:]) for k in lags])
+
+
+@pytest.fixture(scope="module")
+def gusts():
+    """A long sequence of Dryden gusts at a coarse step (the discretisation is exact for any
+    step): V = 10 m/s, so T_u = L_u/V ≈ 1.2 s and T_w ≈ 0.15 s; 3000 s, ~2500 T_u."""
+    config = WindConfig(enabled=True, mean_mps=(10.0, 0.0, 0.0), turbulence_w20_mps=5.0)
+    wind = Wind(config, seed=3, dt_s=0.02)
+    return wind, wind.velocities_mps(150_000) - np.array(config.mean_mps)
+
+
+def test_the_gusts_have_the_dryden_variance_and_autocorrelation(gusts):
+    """The sampled u, v, w gusts against the Dryden autocorrelations (MIL-F-8785C), computed
+    from σ and L alone: at lags 0, T/2, T and 2T, within 8 % of σ². The v and w gusts do not
+    fit the u gust's (exponential) law: at the lag T the two differ by a factor of 2."""
+    wind, g = gusts
+    scales = dryden_scales(5.0, 1.5)
+    assert scales.sigma_mps[0] == pytest.approx(0.5 / (0.177 + 0.000823 * 1.5 / 0.3048) ** 0.4)
+    for k, (sigma, length) in enumerate(zip(scales.sigma_mps, scales.length_m)):
+        t = length / 10.0
+        lag_s = np.array([0.0, 0.5 * t, t, 2.0 * t])
+        got = _autocorrelation(g[:, k], np.round(lag_s / wind.dt_s).astype(int))
+        want = dryden_autocorrelation(lag_s, sigma, t, longitudinal=(k == 0))
+        np.testing.assert_allclose(got, want, rtol=0.0, atol=0.08 * sigma ** 2,
+                                   err_msg=f"gust {'uvw'[k]}")
+        other = dryden_autocorrelation(lag_s, sigma, t, longitudinal=(k != 0))
+        assert abs(got[2] - other[2]) > 0.15 * sigma ** 2          # the wrong law is told apart
+
+
+def test_the_wind_is_seeded_and_its_integral_is_the_displacement():
+    """Same seed, same gusts; another seed, other gusts. D(t) is the integral of the held
+    steps (against a plain sum), and the gusts lie along the mean wind's axes: with the mean
+    wind along +y, the longitudinal (largest) gust is along y."""
+    config = WindConfig(enabled=True, mean_mps=(0.0, 2.0, 0.0), turbulence_w20_mps=3.0)
+    a, b, c = Wind(config, 7, 1 / HZ), Wind(config, 7, 1 / HZ), Wind(config, 8, 1 / HZ)
+    assert np.array_equal(a.velocities_mps(5000), b.velocities_mps(5000))
+    assert not np.allclose(a.velocities_mps(5000), c.velocities_mps(5000))
+    w = a.velocities_mps(5000)
+    t = 3333.5 / HZ
+    want = w[:3333].sum(axis=0) / HZ + 0.5 * w[3333] / HZ
+    np.testing.assert_allclose(a.displacement_m(t), want, rtol=1e-12, atol=1e-12)
+    g = w - [0.0, 2.0, 0.0]
+    assert g[:, 1].std() > 1.5 * g[:, 2].std()       # σ_u ≈ 2 σ_w at 1.5 m
+
+
+def test_wind_settings_are_checked():
+    with pytest.raises(ScenarioError, match="turbulence_speed_mps"):
+        WindConfig(enabled=True, turbulence_w20_mps=2.0)              # no V for the filters
+    with pytest.raises(ScenarioError, match="mean_mps"):
+        WindConfig(mean_mps=(40.0, 0.0, 0.0))
+
+
+# ----- drag -----
+
+def test_a_free_drone_is_blown_downwind_at_the_drag_time_constant():
+    """A hovering drone with no horizontal command, in a steady 1 m/s wind along x, starts at
+    rest: the drag k_xy·Σω·(W − v) accelerates it towards the wind's speed as
+    v(t) = W (1 − e^{−t/τ}), τ = m / (k_xy Σω_hover) ≈ 4.8 s (Förster's coefficient; the rotors
+    at hover speed). After 1 s: within 5 % of that. In still air it stays put."""
+    tau = CF.mass_kg / (CF.drag_coeff_xy * 4 * CF.hover_rpm * RAD_PER_S_PER_RPM)
+    speeds = {}
+    for wind_mps in (1.0, 0.0):
+        with World(physics_hz=HZ) as w:
+            air = Wind(WindConfig(enabled=True, mean_mps=(wind_mps, 0.0, 0.0)), 0, 1 / HZ)
+            fleet = QuadrotorFleet(w, np.array([[0.0, 0.0, 1.0]]), agent_colors(1), air=air)
+            for _ in range(20):
+                pos, vel = fleet.state()
+                fleet.step(np.array([[0.0, 0.0, 6.0 * (1.0 - pos[0, 2]) - 4.0 * vel[0, 2]]]),
+                           0.05)
+            speeds[wind_mps] = fleet.state()[1][0]
+    assert speeds[1.0][0] == pytest.approx(1.0 - math.exp(-1.0 / tau), rel=0.05), (speeds, tau)
+    assert abs(speeds[1.0][1]) < 0.01 * speeds[1.0][0]
+    assert np.abs(speeds[0.0][:2]).max() < 1e-3
+
+
+# ----- the wake carried by the wind -----
+
+class Pin:
+    """Puts the drones ``pinned`` back at their start, level and at rest, every step."""
+
+    moves_bodies = True
+
+    def __init__(self, client: int, positions: np.ndarray, pinned) -> None:
+        self.client, self.positions, self.pinned = client, positions, list(pinned)
+
+    def wrench(self, fleet, step_index, state):
+        for j in self.pinned:
+            p.resetBasePositionAndOrientation(fleet.body_ids[j], self.positions[j].tolist(),
+                                              [0, 0, 0, 1], physicsClientId=self.client)
+            p.resetBaseVelocity(fleet.body_ids[j], [0, 0, 0], [0, 0, 0],
+                                physicsClientId=self.client)
+
+    def log_fields(self):
+        return {}
+
+    def log_row(self):
+        return {}
+
+
+#: The emitter, and two sensors 1 m below it: straight below, and where the 2 m/s wind
+#: (along +x) carries its wake (the drift predicted at 1 m, 0.38 m).
+EMITTER = np.array([0.0, 0.0, 2.5])
+SENSORS = EMITTER + np.array([[0.0, 0.0, -1.0], [0.38, 0.0, -1.0]])
+
+
+def jet_age_s(depth_m: float, thrust_N: float) -> float:
+    """The age at which the wake of a level, hovering drone of total thrust ``thrust_N``
+    reaches ``depth_m`` below its rotors, from the jet laws of docs/downwash.md written out
+    here: u0 = 2·sqrt(T_rotor/(2ρA)), s_c = B·sqrt(4J/(πρ))/u0, t = s/u0 in the core and
+    (s² + s_c²)/(2 u0 s_c) beyond it."""
+    rho, area = DW.air_density_kgpm3, math.pi * CF.prop_radius_m ** 2
+    u0 = DW.emit_speed_factor * math.sqrt(thrust_N / 4 / (2 * rho * area))
+    core = DW.jet_decay_constant * math.sqrt(4 * thrust_N / (math.pi * rho)) / u0
+    s = depth_m + CF.rotor_height_m                 # from the rotor plane
+    return s / u0 if s <= core else (s * s + core * core) / (2 * u0 * core)
+
+
+def _wake_flight(wind_mps: float, compiled: bool = True, seconds: float = 1.0):
+    """The emitter held level in place (pinned, so its jet points straight down whatever the
+    drag), hovering at full rotor thrust, with the two sensors pinned below; the particles'
+    horizontal offsets from the emitter in slabs 0.5 and 1 m below (its own particles), sampled
+    every 0.05 s
+    after the wake has formed, and the sensors' impulses."""
+    with World(physics_hz=HZ) as w:
+        config = WindConfig(enabled=wind_mps > 0.0, mean_mps=(wind_mps, 0.0, 0.0))
+        air = Wind(config, 0, 1 / HZ) if config.enabled else None
+        start = np.vstack([EMITTER, SENSORS])
+        fleet = QuadrotorFleet(w, start, agent_colors(3), air=air)
+        fleet.add_force_source(Pin(w.client, start, range(3)))
+        system = ParticleSystem(w, fleet, DW, seed=1, compiled=compiled)
+        fleet.add_force_source(system)
+        offsets = {0.5: [], 1.0: []}
+        zero = np.zeros((3, 3))
+        ticks = int(round(seconds / 0.05))
+        for tick in range(ticks):
+            fleet.step(zero, 0.05)
+            if tick >= 8:
+                parts = system.particles
+                xyz = parts.positions_m()[parts.field(EMITTER_ROW)[parts.live()] == 0]
+                for depth in offsets:
+                    slab = np.abs(xyz[:, 2] - (EMITTER[2] - depth)) < 0.05
+                    offsets[depth].append(xyz[slab, :2] - EMITTER[:2])
+        thrust = fleet.rotor_thrusts_N()[0].sum()
+        parts = system.particles
+        return ({d: np.vstack(v) for d, v in offsets.items()}, system.totals(), thrust,
+                dict(system.removed), parts.data[:, : parts.n].copy())
+
+
+@pytest.fixture(scope="module")
+def wake_flights():
+    return {wind: _wake_flight(wind) for wind in (2.0, 0.0)}
+
+
+def test_the_wake_drifts_downwind_by_the_advection(wake_flights):
+    """At 2 m/s the wake's centre (mean horizontal offset of the particles) 0.5 m and 1 m below
+    the drone is downwind by W·t(depth), t the jet's travel time computed from the jet laws
+    (not from the particles' code), within 20 %; across the wind it stays within 2 cm. In
+    still air the same wake is not displaced (under 1 cm), which the prediction would fail."""
+    for depth in (0.5, 1.0):
+        windy, still = wake_flights[2.0][0][depth], wake_flights[0.0][0][depth]
+        predicted = 2.0 * jet_age_s(depth, wake_flights[2.0][2])
+        assert len(windy) > 300 and len(still) > 300
+        drift = windy.mean(axis=0)
+        assert drift[0] == pytest.approx(predicted, rel=0.20), (depth, drift, predicted)
+        assert abs(drift[1]) < 0.02
+        calm = still.mean(axis=0)
+        assert np.abs(calm).max() < 0.01, calm
+        assert abs(calm[0] - predicted) > 0.20 * predicted
+
+
+def test_the_drifted_wake_hits_the_drone_downwind_not_the_one_below(wake_flights):
+    """The hits follow the advected wake (the cull and the ray tests in the air's frame): 1 m
+    below, the sensor where the wind carries the wake gets more downward impulse than the one
+    straight below; in still air it is the other way round, by far."""
+    windy, still = (wake_flights[w][1]["impulse_down_Ns"] for w in (2.0, 0.0))
+    below, downwind = 1, 2
+    assert windy[downwind] > 2.0 * windy[below] and windy[downwind] > 0.0, windy
+    assert still[below] > 5.0 * still[downwind] and still[below] > 0.0, still
+
+
+def test_compiled_and_numpy_particles_agree_in_moving_air(wake_flights):
+    """The compiled kernels and the numpy code in a 2 m/s wind (the same frame change feeds
+    both): the same hits and removals, impulses and particle states within rounding."""
+    from bullet_swarm.physics.downwash import native
+    if native.compiled_kernels(Particles(1)) is None:
+        pytest.skip("no C compiler")
+    fast = wake_flights[2.0]
+    slow = _wake_flight(2.0, compiled=False)
+    assert fast[1]["hits"].sum() > 50
+    np.testing.assert_array_equal(fast[1]["hits"], slow[1]["hits"])
+    assert fast[3] == slow[3]
+    np.testing.assert_allclose(fast[1]["impulse_Ns"], slow[1]["impulse_Ns"], rtol=1e-9,
+                               atol=1e-15)
+    np.testing.assert_allclose(fast[4], slow[4], rtol=1e-9, atol=1e-12)
