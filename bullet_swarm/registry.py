@@ -99,7 +99,8 @@ AVOIDANCE: Registry[Any] = Registry("avoidance method", {
 #: MPC solver → a Solver (bullet_swarm.method.solvers): the QP solvers and IPOPT.
 SOLVERS: Registry[Any] = Registry("MPC solver", {
     name: f"bullet_swarm.method.solvers:{name.upper()}"
-    for name in ("daqp", "qpoases", "osqp", "qrqp", "proxqp", "piqp", "highs", "ipopt")
+    for name in ("daqp", "batched", "qpoases", "osqp", "qrqp", "proxqp", "piqp", "highs",
+                 "ipopt")
 })
 
 #: model → a Model (bullet_swarm.models.base): the fleet factory and what it implies.

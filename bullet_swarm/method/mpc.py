@@ -32,6 +32,7 @@ import numpy as np
 
 from bullet_swarm import compiled, registry
 from bullet_swarm.config import MPCConfig
+from bullet_swarm.method import qp
 from bullet_swarm.method.solvers import Solver
 
 SLACK_ACTIVE_MPS = 1e-4  # a slack above this counts as an activation (solver tolerance ~1e-6)
@@ -39,6 +40,7 @@ SLACK_ACTIVE_MPS = 1e-4  # a slack above this counts as an activation (solver to
 # some solvers (PIQP) warn on every solve about rows bounded by ±inf on both sides.
 INACTIVE_ROW_LOWER = -1e3
 FEASIBILITY_TOL = 1e-5  # constraint violation (m/s, m/s²) above which a solve counts as failed
+_WARNED: set[str] = set()
 
 @dataclass
 class MPCResult:
@@ -153,6 +155,25 @@ class AgentMPC:
         self._z = np.zeros(nz)
         self.function = self._build(self.solver)
         self._buffer, self._evaluate = compiled.bind(self.function, (self._P,), (self._z,))
+        self.batch = self.batched_solver()
+
+    def batched_solver(self, threads: int = 1) -> qp.BatchQP | None:
+        """The batched solver of this problem (for the ``batched`` solver kind), or None:
+        another kind, or it cannot be used (no C compiler; a Hessian that is not positive
+        definite, e.g. ``slack_l2`` = 0), in which case the CasADi ``plugin`` solves alone."""
+        if self.solver.kind != "batched":
+            return None
+        try:
+            return qp.BatchQP(self._H, self.horizon, self.n_slack, self.rows, self.dims,
+                              self.dt_s, self.config.u_max_mps2, threads)
+        except (ValueError, RuntimeError) as err:
+            if str(err) not in _WARNED:
+                _WARNED.add(str(err))
+                import warnings
+                warnings.warn(f"mpc.solver = {self.config.solver!r}: {err}; solving with "
+                              f"{self.solver.plugin} through CasADi", RuntimeWarning,
+                              stacklevel=3)
+            return None
 
     @property
     def parameter_size(self) -> int:
@@ -222,12 +243,30 @@ class AgentMPC:
         if single:
             x0, x_ref, u_prev = x0[None], np.asarray(x_ref, float)[None], np.asarray(u_prev)[None]
             normals, offsets = np.asarray(normals, float)[None], np.asarray(offsets, float)[None]
-        out = self._batch_data(x0, np.asarray(x_ref, float), normals, offsets,
-                               np.asarray(u_prev, float))
+        out = self._casadi_data(*self.qp_numbers(x0, x_ref, normals, offsets, u_prev))
         return tuple(o[0] for o in out) if single else out
 
-    def _batch_data(self, x0, x_ref, normals, offsets, u_prev):
+    def _casadi_data(self, g, v_lo, v_hi, nrm, low):
+        """The structured numbers of :meth:`qp_numbers` in CasADi's form: g, the nonzeros of
+        A, lba, uba."""
+        b, n = len(g), self.horizon
+        a_nz = np.tile(self._a_nz_base, (b, 1))
+        n_orca = n * self.rows if self.n_slack else 0
+        lba = np.concatenate([v_lo, np.full((b, n_orca), INACTIVE_ROW_LOWER)], axis=1)
+        uba = np.concatenate([v_hi, np.full((b, n_orca), np.inf)], axis=1)
+        if self.n_slack:
+            a_nz[:, self._orca_nz] = self.dt_s * nrm[(slice(None),) + self._orca_src]
+            lba[:, 3 * n:] = low.reshape(b, -1)
+        return g, a_nz, lba, uba
+
+    def qp_numbers(self, x0, x_ref, normals, offsets, u_prev):
+        """The numbers of a batch of QPs (arguments as :meth:`problem_data`, with the batch
+        axis) in their structured form: g (b, nz); the bounds v_lo, v_hi (b, 3N) of the
+        velocity rows dt·Σu, as changes from the measured velocity, m/s; the ORCA rows'
+        normals (b, N, M, d) and lower bounds (b, N, M) (empty slots: zero normal,
+        ``INACTIVE_ROW_LOWER``; None without rows)."""
         n, dt, cfg = self.horizon, self.dt_s, self.config
+        x0, x_ref, u_prev = (np.asarray(a, float) for a in (x0, x_ref, u_prev))
         b = x0.shape[0]
         p0, v0 = x0[:, :3], x0[:, 3:]
         k = np.arange(1, n + 1)[:, None]
@@ -238,15 +277,12 @@ class AgentMPC:
         g_u = 2 * ((self._qp * ep) @ self._Sp + (self._qv * ev) @ self._Sv)
         g_u[:, :3] -= 2 * self._dr0 * u_prev
         g = np.concatenate([g_u, np.broadcast_to(self._g_slack, (b, self.n_slack))], axis=1)
-        a_nz = np.tile(self._a_nz_base, (b, 1))
-        n_orca = n * self.rows if self.n_slack else 0
         # |v(k)| <= v_max, widened where a measured |v0| > v_max cannot be brought back within
         # k steps at full deceleration (so the problem stays feasible: braking satisfies it).
         reach = (k * dt * cfg.u_max_mps2).repeat(3)
         v_hi = np.maximum(cfg.v_max_mps, v_free - reach)
         v_lo = np.minimum(-cfg.v_max_mps, v_free + reach)
-        lba = np.concatenate([v_lo - v_free, np.full((b, n_orca), INACTIVE_ROW_LOWER)], axis=1)
-        uba = np.concatenate([v_hi - v_free, np.full((b, n_orca), np.inf)], axis=1)
+        nrm = low = None
         if self.n_slack:
             m, d = self.rows, self.dims
             normals = normals.reshape(b, n, -1, d)[:, :, :m]
@@ -255,13 +291,11 @@ class AgentMPC:
             k_used = offsets.shape[2]
             nrm = np.zeros((b, n, m, d))
             nrm[:, :, :k_used] = np.where(used[..., None], normals, 0.0)
-            a_nz[:, self._orca_nz] = dt * nrm[(slice(None),) + self._orca_src]
             low = np.full((b, n, m), INACTIVE_ROW_LOWER)
             low[:, :, :k_used] = np.where(
                 used, offsets - np.einsum("bkmd,bd->bkm", nrm[:, :, :k_used], v0[:, :d]),
                 INACTIVE_ROW_LOWER)
-            lba[:, 3 * n:] = low.reshape(b, -1)
-        return g, a_nz, lba, uba
+        return g, v_lo - v_free, v_hi - v_free, nrm, low
 
     def brake(self, v0_mps) -> np.ndarray:
         """The fallback command of a failed solve: stop within one period, within the bounds
@@ -282,8 +316,45 @@ class AgentMPC:
             normals = np.zeros((n, 0, max(self.dims, 1)))
             offsets = np.zeros((n, 0))
         u_prev = np.zeros(3) if u_prev is None else u_prev
+        if self.batch is not None:
+            x0 = np.asarray(x0, float)
+            batch = (x0[None], np.asarray(x_ref, float)[None], np.asarray(normals, float)[None],
+                     np.asarray(offsets, float)[None], np.asarray(u_prev, float)[None])
+            z, ok, dt = self.solve_batched(self.batch, *batch)
+            if not ok[0]:
+                u = self.brake(x0[3:])
+                return MPCResult(u, np.tile(u, (n, 1)), 0.0, False, dt)
+            return self._result(z[0], dt)
         data = self.problem_data(x0, x_ref, normals, offsets, u_prev)
         return self.solve_data(np.asarray(x0, float)[3:], *data)
+
+    def solve_batched(self, batch: qp.BatchQP, x0, x_ref, normals, offsets, u_prev):
+        """Solve a batch of this problem (arguments with the batch axis, as
+        :meth:`problem_data`) with the batched solver ``batch``: (z (b, nz), ok (b,), wall
+        time s). An agent whose batched solve fails is solved by the CasADi plugin (from a
+        zero warm start); ok is False where that failed too or the result does not hold
+        every row to ``FEASIBILITY_TOL`` (as :meth:`solve`)."""
+        numbers = self.qp_numbers(x0, x_ref, normals, offsets, u_prev)
+        t0 = time.perf_counter()
+        z, status = batch.solve(*numbers)
+        ok = status >= 0
+        if not ok.all():
+            for i in np.flatnonzero(~ok):
+                one = self._casadi_data(*(None if a is None else a[i:i + 1] for a in numbers))
+                packed = np.zeros(self.parameter_size)
+                self.pack(packed, *(a[0] for a in one), np.zeros(self.solution_size))
+                got = self.evaluate(packed)
+                if got is not None:
+                    z[i], ok[i] = got, True
+        dt = time.perf_counter() - t0
+        return z, ok & self.rows_hold(z, *numbers[1:]), dt
+
+    def _result(self, z, dt) -> MPCResult:
+        """The result of a successful solve z (nz,)."""
+        u_plan = z[:self.n_u].reshape(self.horizon, 3)
+        slack = float(z[self.n_u:].max()) if self.n_slack else 0.0
+        u_max = self.config.u_max_mps2
+        return MPCResult(np.clip(u_plan[0], -u_max, u_max), u_plan, max(slack, 0.0), True, dt)
 
     def solve_data(self, v0, g, a_nz, lba, uba) -> MPCResult:
         """Solve the QP with numbers from :meth:`problem_data` (v0: measured velocity, m/s)."""
@@ -302,11 +373,7 @@ class AgentMPC:
             self._z[:] = 0.0
             u = self.brake(v0)
             return MPCResult(u, np.tile(u, (n, 1)), 0.0, False, dt)
-        u_plan = z[:self.n_u].reshape(n, 3)
-        slack = float(z[self.n_u:].max()) if self.n_slack else 0.0
-        u_max = self.config.u_max_mps2
-        return MPCResult(np.clip(u_plan[0], -u_max, u_max), u_plan,
-                         max(slack, 0.0), True, dt)
+        return self._result(z, dt)
 
     def constraint_values(self, a_nz, z) -> np.ndarray:
         """A·z for the nonzeros ``a_nz`` (CasADi's order); with a leading batch axis
@@ -326,6 +393,22 @@ class AgentMPC:
         az, tol = self.constraint_values(a_nz, z), FEASIBILITY_TOL
         return (np.isfinite(z).all(1) & (az >= lba - tol).all(1) & (az <= uba + tol).all(1)
                 & (z >= self._lbx - tol).all(1) & (z <= self._ubx + tol).all(1))
+
+    def rows_hold(self, z, v_lo, v_hi, nrm, low) -> np.ndarray:
+        """:meth:`feasible` on the structured numbers of :meth:`qp_numbers`: the same rows
+        (velocities dt·Σu, ORCA rows dt·n·Σu + σ_k) computed from their structure, without
+        the sparse matrix (b, nz) -> (b,) bool."""
+        b, n, tol = len(z), self.horizon, FEASIBILITY_TOL
+        u = z[:, :self.n_u].reshape(b, n, 3)
+        dv = self.dt_s * np.cumsum(u, axis=1)  # v(k) − v0, k = 1..N
+        flat = dv.reshape(b, -1)
+        ok = (np.isfinite(z).all(1) & (flat >= v_lo - tol).all(1) & (flat <= v_hi + tol).all(1)
+              & (np.abs(z[:, :self.n_u]) <= self.config.u_max_mps2 + tol).all(1))
+        if self.n_slack:
+            sigma = z[:, self.n_u:]
+            rows = np.einsum("bkmd,bkd->bkm", nrm, dv[:, :, :self.dims]) + sigma[:, :, None]
+            ok &= (sigma >= -tol).all(1) & (rows >= low - tol).all((1, 2))
+        return ok
 
 
 @dataclass
@@ -357,13 +440,14 @@ def spare_threads(n_agents: int, solver: Solver, busy_cores: int = 0) -> int:
 
 
 class SwarmMPC:
-    """The n agents' MPCs, solved in one call of CasADi's ``map`` over the agents.
+    """The n agents' MPCs, solved in one call: CasADi's ``map`` over the agents, or the
+    batched solver (solver kind ``batched``, bullet_swarm/method/qp.py).
 
     The problems stay separate (the method is distributed: each agent's QP has its own
-    numbers); only the Python work is shared: the numbers of all problems are built in one
-    numpy batch and the n solves run in one mapped Function. Each agent's solution is
-    independent of the others (and of the thread that computes it), so the results equal n
-    separate :class:`AgentMPC` solves exactly (tested).
+    numbers); only the work around them is shared: the numbers of all problems are built in
+    one numpy batch and the n solves run in one call. Each agent's solution is independent
+    of the others (and of the thread that computes it), so the results equal n separate
+    :class:`AgentMPC` solves exactly (tested).
 
     ``threads`` > 1 spreads the solves over threads (not for a solver that is not thread-safe,
     such as IPOPT, whose linear solver MUMPS is not); :func:`spare_threads` picks the number
@@ -378,11 +462,14 @@ class SwarmMPC:
         self.config, self.n = config, int(n_agents)
         self.threads = int(threads)
         a = self.agent
+        self.batch = a.batched_solver(self.threads) if a.batch is not None else None
+        self._Z = np.zeros((self.n, a.solution_size))
+        if self.batch is not None:
+            return
         mapped = (a.function.map(self.n, "thread", self.threads) if self.threads > 1
                   else a.function.map(self.n, "serial"))
         # Column-major (len, n) CasADi matrices are C-ordered (n, len) numpy arrays.
         self._P = np.zeros((self.n, a.parameter_size))
-        self._Z = np.zeros((self.n, a.solution_size))
         self._mapped = mapped  # the buffer refers to it
         self._buffer, self._evaluate = compiled.bind(mapped, (self._P,), (self._Z,))
 
@@ -392,17 +479,22 @@ class SwarmMPC:
         (detected as in :meth:`AgentMPC.solve`) makes that agent brake; never raises."""
         a, n, horizon = self.agent, self.n, self.config.N
         x0 = np.asarray(x0, float)
-        g, a_nz, lba, uba = a.problem_data(x0, x_ref, normals, offsets, u_prev)
-        a.pack(self._P, g, a_nz, lba, uba, self._Z)  # previous solutions as warm starts
-        t0 = time.perf_counter()
-        try:
-            self._evaluate()
-            ok = np.ones(n, bool)
-        except RuntimeError:
-            ok = self._solve_one_by_one()
-        dt = time.perf_counter() - t0
-        z = self._Z.copy()
-        ok &= a.feasible(z, a_nz, lba, uba)
+        if self.batch is not None:
+            z, ok, dt = a.solve_batched(self.batch, x0, x_ref, normals, offsets, u_prev)
+            self._Z[:] = z
+        else:
+            numbers = a.qp_numbers(x0, x_ref, normals, offsets, u_prev)
+            g, a_nz, lba, uba = a._casadi_data(*numbers)
+            a.pack(self._P, g, a_nz, lba, uba, self._Z)  # previous solutions as warm starts
+            t0 = time.perf_counter()
+            try:
+                self._evaluate()
+                ok = np.ones(n, bool)
+            except RuntimeError:
+                ok = self._solve_one_by_one()
+            dt = time.perf_counter() - t0
+            z = self._Z.copy()
+            ok &= a.rows_hold(z, *numbers[1:])
         u_plan = z[:, :a.n_u].reshape(n, horizon, 3)
         u_max = self.config.u_max_mps2
         u = np.clip(u_plan[:, 0], -u_max, u_max)

@@ -1,4 +1,5 @@
-"""The solvers an agent's MPC can use: CasADi's QP interfaces (``conic``) and IPOPT (``nlpsol``).
+"""The solvers an agent's MPC can use: CasADi's QP interfaces (``conic``), IPOPT (``nlpsol``)
+and the batched dual active-set solver of every agent at once (bullet_swarm/method/qp.py).
 
 Each :class:`Solver` is plain data: the CasADi plugin, whether the problem goes to it as a QP
 or as an NLP, the options that silence it and turn its failures into a status instead of an
@@ -17,8 +18,11 @@ from dataclasses import dataclass, field
 class Solver:
     """How to build an agent's MPC with one CasADi solver plugin.
 
-    ``kind`` is ``"qp"`` (``casadi.conic``: the problem's Hessian and constraint matrix) or
-    ``"nlp"`` (``casadi.nlpsol`` on the same quadratic objective and linear rows).
+    ``kind`` is ``"qp"`` (``casadi.conic``: the problem's Hessian and constraint matrix),
+    ``"nlp"`` (``casadi.nlpsol`` on the same quadratic objective and linear rows) or
+    ``"batched"`` (all agents' QPs in one compiled call, bullet_swarm/method/qp.py; ``plugin``
+    is then the CasADi QP solver of an agent whose batched solve fails, and of every agent
+    when the batched solver cannot be used: no C compiler, a zero quadratic slack weight).
     ``thread_safe`` False keeps the agents' solves on one thread."""
 
     plugin: str
@@ -27,12 +31,16 @@ class Solver:
     thread_safe: bool = True
 
     def __post_init__(self) -> None:
-        if self.kind not in ("qp", "nlp"):
-            raise ValueError(f"Solver.kind must be 'qp' or 'nlp', got {self.kind!r}")
+        if self.kind not in ("qp", "nlp", "batched"):
+            raise ValueError(f"Solver.kind must be 'qp', 'nlp' or 'batched', got {self.kind!r}")
 
 
 DAQP = Solver("daqp")
-"""Dense active-set QP solver (Arnström et al. 2022): the default, fastest on this problem."""
+"""Dense active-set QP solver (Arnström et al. 2022), through CasADi: the default."""
+BATCHED = Solver("daqp", kind="batched")
+"""Every agent's QP in one compiled call on the shared Hessian (a dual active-set method,
+bullet_swarm/method/qp.py); DAQP through CasADi for an agent whose batched solve fails.
+bench/mpc_solvers.py and bench/scale.py measure it against DAQP."""
 QPOASES = Solver("qpoases", options={"printLevel": "none", "sparse": False})
 OSQP = Solver("osqp", options={"osqp": {"verbose": False, "eps_abs": 1e-7, "eps_rel": 1e-7,
                                         "polish": True, "max_iter": 20000},
