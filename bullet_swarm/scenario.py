@@ -26,13 +26,16 @@ from bullet_swarm.config import (PYTHON_SOURCE, AgentsConfig, AvoidanceConfig, F
 from bullet_swarm.method.curves import CircleCurve, Curve
 from bullet_swarm.method.neighbours import nearest_within
 from bullet_swarm.physics.downwash.params import DownwashParams
+from bullet_swarm.sense.config import (CommsConfig, FaultEvent, ResponseConfig, SensingConfig,
+                                       check_scenario as check_sensing)
 from bullet_swarm.physics.wind import WindConfig
 
 __all__ = ["Scenario", "ScenarioError", "from_dict", "load", "resolve_path", "to_dict",
            "with_overrides"]
 
 #: Top-level keys that are sections (tables) rather than values.
-SECTIONS = ("curve", "agents", "field", "mpc", "avoidance", "video", "downwash", "wind")
+SECTIONS = ("curve", "agents", "field", "mpc", "avoidance", "video", "downwash", "wind",
+            "sensing", "comms", "response")
 #: A scenario's name becomes a folder name: letters, digits and ._- only, not starting with
 #: . or - (no hidden folder, no option-like name, no path), at most 64 characters.
 NAME_PATTERN = re.compile(r"[A-Za-z0-9_][A-Za-z0-9._-]{0,63}")
@@ -68,6 +71,11 @@ class Scenario(Section):
     avoidance: AvoidanceConfig = dataclasses.field(default_factory=AvoidanceConfig)
     video: VideoConfig = dataclasses.field(default_factory=VideoConfig)
     downwash: DownwashParams = dataclasses.field(default_factory=DownwashParams)
+    # the sensing and communication layer and the faults (bullet_swarm/sense/config.py)
+    sensing: SensingConfig = dataclasses.field(default_factory=SensingConfig)
+    comms: CommsConfig = dataclasses.field(default_factory=CommsConfig)
+    response: ResponseConfig = dataclasses.field(default_factory=ResponseConfig)
+    faults: tuple[FaultEvent, ...] = option((), "scheduled faults, [[faults]] tables")
     wind: WindConfig = dataclasses.field(default_factory=WindConfig)
     source: str = dataclasses.field(default=PYTHON_SOURCE, compare=False,
                                     metadata={"internal": True})
@@ -146,6 +154,7 @@ def _check_consistency(sc: Scenario) -> None:
                             f"GiB: shorten the run to {MAX_LOG_BYTES / need * sc.duration_s:.0f}"
                             " s or fly fewer agents")
     _check_ground(sc)
+    check_sensing(sc)
     pos = sc.start_positions()
     if a.count > 1:
         nearest = nearest_within(pos[:, :2], 1, np.inf)[:, 0]  # k-d tree: fine for 4096
@@ -233,7 +242,16 @@ def from_dict(table: Mapping, file: str | Path = "<dict>") -> Scenario:
         raise ScenarioError(file, "(file)", table, "must be a table of keys")
     table = dict(table)
     curve = _build_curve(table.pop("curve", {}), file)
-    return build(Scenario, table, file, "", extra={"curve": curve, "source": str(file)})
+    faults = _build_faults(table.pop("faults", []), file)
+    return build(Scenario, table, file, "", extra={"curve": curve, "faults": faults,
+                                                   "source": str(file)})
+
+
+def _build_faults(tables, file) -> tuple[FaultEvent, ...]:
+    """The ``[[faults]]`` array of tables, each a FaultEvent (errors name faults[k].key)."""
+    if not isinstance(tables, list):
+        raise ScenarioError(file, "faults", tables, "must be an array of tables [[faults]]")
+    return tuple(build(FaultEvent, t, file, f"faults[{k}].") for k, t in enumerate(tables))
 
 
 def to_dict(sc: Scenario) -> dict:
@@ -241,6 +259,7 @@ def to_dict(sc: Scenario) -> dict:
     gives the same scenario)."""
     d = to_table(sc)
     d["curve"] = _curve_table(sc.curve)
+    d["faults"] = [to_table(f) for f in sc.faults]
     return d
 
 

@@ -37,21 +37,49 @@ class AvoidanceRows:
     neighbours: np.ndarray
 
 
+@dataclass(frozen=True)
+class NeighbourView:
+    """What each agent knows of the others when it does not see the true state (the sensing
+    and communication layer, bullet_swarm.sense, builds it; docs/method.md "Sensing"): plain
+    data, one row per receiving agent i and one column per other agent j.
+
+    positions_m (n, n, 3) and velocities_mps (n, n, 3): agent j as agent i believes it now
+    (its last message extrapolated at constant velocity); ``known`` (n, n) bool: i has a
+    message of j it still trusts (the diagonal is False); ``age_s`` (n, n): how old that
+    message is, s (inf where unknown); ``inflation_m`` (n, n): what i adds to the pair's
+    radius r_i + r_j for its uncertainty about j (m, >= 0); ``responsibility`` (n, n): the
+    share λ of the avoidance i takes towards j (0.5 reciprocal, 1 full, for a neighbour
+    i has detected as non-responsive)."""
+
+    positions_m: np.ndarray
+    velocities_mps: np.ndarray
+    known: np.ndarray
+    age_s: np.ndarray
+    inflation_m: np.ndarray
+    responsibility: np.ndarray
+
+
 class AvoidanceMethod:
     """What an avoidance method offers the run loop. Subclass it (or give an object with the
     same two members) and register it with :func:`bullet_swarm.register_avoidance`.
 
     ``dims``: the velocity axes the rows constrain, 2 (v_x, v_y) or 3 (v_x, v_y, v_z), or 0
-    for a method without rows."""
+    for a method without rows. ``uses_views``: the method's :meth:`rows` takes the keyword
+    ``view`` (a :class:`NeighbourView`); the run loop passes it only when the scenario's
+    sensing, communication or faults are on, and refuses a method without it then."""
 
     dims: int = 0
+    uses_views: bool = False
 
     def rows(self, positions_m: np.ndarray, velocities_mps: np.ndarray,
-             config: AvoidanceConfig, radius_m: float, horizon: int,
+             config: AvoidanceConfig, radius_m: float | np.ndarray, horizon: int,
              dt_s: float) -> AvoidanceRows:
         """The rows of every agent for this tick, from the measured positions (n, 3) m and
-        velocities (n, 3) m/s, the ``[avoidance]`` section, the agents' radius r (m), and
-        the MPC's horizon N and sample time T_s (s)."""
+        velocities (n, 3) m/s, the ``[avoidance]`` section, the agents' radii (m: one
+        number for all, or an (n,) array of per-agent radii r_i; a pair's radius is
+        r_i + r_j), and the MPC's horizon N and sample time T_s (s). A method with
+        ``uses_views`` also takes ``view=``: the neighbours as each agent knows them
+        (:class:`NeighbourView`, or None for the true state)."""
         raise NotImplementedError
 
 
@@ -59,8 +87,9 @@ class NoAvoidance(AvoidanceMethod):
     """``none``: no rows; the agents only follow the field."""
 
     dims = 0
+    uses_views = True
 
-    def rows(self, positions_m, velocities_mps, config, radius_m, horizon, dt_s):
+    def rows(self, positions_m, velocities_mps, config, radius_m, horizon, dt_s, view=None):
         n = len(positions_m)
         return AvoidanceRows(np.zeros((n, horizon, 0, 1)), np.zeros((n, horizon, 0)),
                              np.zeros(n, dtype=int))
@@ -71,6 +100,8 @@ class Orca(AvoidanceMethod):
     above another); 3, spheres (the baseline, which lets agents stack). Neighbours are
     propagated at constant velocity over the horizon (docs/method.md §3)."""
 
+    uses_views = True
+
     def __init__(self, dims: int) -> None:
         if dims not in (2, 3):
             raise ValueError(f"ORCA works on 2 or 3 velocity axes, not {dims}")
@@ -80,10 +111,15 @@ class Orca(AvoidanceMethod):
         """See :func:`select_neighbours`."""
         return select_neighbours(p_m, config, self.dims)
 
-    def rows(self, positions_m, velocities_mps, config, radius_m, horizon, dt_s):
-        nbrs = self.neighbours(positions_m, config)
-        normals, offsets = swarm_rows(positions_m, velocities_mps, nbrs, config, radius_m,
-                                      self.dims, horizon, dt_s)
+    def rows(self, positions_m, velocities_mps, config, radius_m, horizon, dt_s, view=None):
+        if view is None:
+            nbrs = self.neighbours(positions_m, config)
+            normals, offsets = swarm_rows(positions_m, velocities_mps, nbrs, config,
+                                          radius_m, self.dims, horizon, dt_s)
+        else:
+            nbrs = view_neighbours(positions_m, view, config, self.dims)
+            normals, offsets = view_rows(positions_m, velocities_mps, nbrs, view, config,
+                                         radius_m, self.dims, horizon, dt_s)
         return AvoidanceRows(normals, offsets, (nbrs >= 0).sum(axis=1))
 
 
@@ -106,26 +142,92 @@ def select_neighbours(p_m: np.ndarray, config: AvoidanceConfig, dims: int) -> np
     return nearest_within(p_m[:, :dims], m, config.neighbour_radius_m)
 
 
-def swarm_rows(p_m: np.ndarray, v_mps: np.ndarray, neighbours: np.ndarray,
-               config: AvoidanceConfig, radius_m: float, dims: int, n_steps: int,
-               dt_s: float):
-    """ORCA rows of every agent over the horizon, in one call.
+def view_neighbours(p_m: np.ndarray, view: NeighbourView, config: AvoidanceConfig,
+                    dims: int) -> np.ndarray:
+    """:func:`select_neighbours` on what each agent knows: for agent i, the agents j it has
+    a message of (``view.known``), nearest first by the distance from its own position to
+    where it believes j is (first ``dims`` axes), within ``neighbour_radius_m``, at most
+    ``max_neighbours``, ties by index: (n, max_neighbours) int, padded with −1. Dense, O(n²)
+    per tick, as the view itself."""
+    n, m = p_m.shape[0], config.max_neighbours
+    out = np.full((n, m), -1, dtype=np.int64)
+    if dims == 0 or n < 2:
+        return out
+    gap = view.positions_m[..., :dims] - p_m[:, None, :dims]
+    d = np.sqrt(np.einsum("ijk,ijk->ij", gap, gap))
+    d = np.where(view.known & (d <= config.neighbour_radius_m), d, np.inf)
+    order = np.argsort(d, axis=1, kind="stable")[:, :m]  # stable: ties by index
+    k = order.shape[1]
+    out[:, :k] = np.where(np.isfinite(np.take_along_axis(d, order, axis=1)), order, -1)
+    return out
 
-    ``neighbours`` (n, max_neighbours) from :func:`select_neighbours` (−1: empty slot); for
-    each agent i, slot j and step
-    k = 1..N the half-plane is ``orca.horizon_halfplanes``'s (positions propagated at constant
-    velocity), computed by the compiled ``orca.halfplane_sx`` (see :class:`_PairRows`).
-    Returns normals (n, N, M, dims) and offsets (n, N, M) m/s; empty slots have offset NaN
-    (the MPC drops those rows).
+
+def pair_radii(radius_m, n: int) -> np.ndarray | float:
+    """The agents' radii as given to :meth:`AvoidanceMethod.rows` checked: a number > 0, or
+    an (n,) array of numbers > 0 (m). ValueError otherwise."""
+    if np.ndim(radius_m) == 0:
+        r = float(radius_m)
+        if not r > 0.0:
+            raise ValueError(f"radius_m must be > 0 m, got {radius_m!r}")
+        return r
+    r = np.asarray(radius_m, dtype=float)
+    if r.shape != (n,) or not np.all(r > 0.0):
+        raise ValueError(f"radius_m must be a number or an ({n},) array of radii > 0 m, got "
+                         f"shape {r.shape}")
+    return r
+
+
+def swarm_rows(p_m: np.ndarray, v_mps: np.ndarray, neighbours: np.ndarray,
+               config: AvoidanceConfig, radius_m, dims: int, n_steps: int,
+               dt_s: float):
+    """ORCA rows of every agent over the horizon, in one call, from the true state.
+
+    ``neighbours`` (n, max_neighbours) from :func:`select_neighbours` (−1: empty slot);
+    ``radius_m`` one radius or (n,) per-agent radii (a pair's radius is r_i + r_j). For each
+    agent i, slot j and step k = 1..N the half-plane is ``orca.horizon_halfplanes``'s
+    (positions propagated at constant velocity), computed by the compiled
+    ``orca.halfplane_sx`` (see :class:`_PairRows`). Returns normals (n, N, M, dims) and
+    offsets (n, N, M) m/s; empty slots have offset NaN (the MPC drops those rows).
     """
+    n = p_m.shape[0]
+    used = neighbours >= 0
+    idx = np.where(used, neighbours, 0)
+    r = pair_radii(radius_m, n)
+    pair_r = 2.0 * r if np.ndim(r) == 0 else r[:, None] + r[idx]
+    return slot_rows(p_m, v_mps, p_m[idx], v_mps[idx], used, pair_r, 0.5, config, dims,
+                     n_steps, dt_s)
+
+
+def view_rows(p_m: np.ndarray, v_mps: np.ndarray, neighbours: np.ndarray,
+              view: NeighbourView, config: AvoidanceConfig, radius_m, dims: int,
+              n_steps: int, dt_s: float):
+    """:func:`swarm_rows` from what each agent knows (:class:`NeighbourView`): agent i's
+    neighbour j at the position and velocity i believes, the pair's radius r_i + r_j plus
+    i's inflation for j, and i's share of responsibility towards j."""
+    n = p_m.shape[0]
+    used = neighbours >= 0
+    idx = np.where(used, neighbours, 0)
+    rows_i = np.arange(n)[:, None]
+    r = pair_radii(radius_m, n)
+    base = np.full((n, idx.shape[1]), 2.0 * r) if np.ndim(r) == 0 else r[:, None] + r[idx]
+    return slot_rows(p_m, v_mps, view.positions_m[rows_i, idx],
+                     view.velocities_mps[rows_i, idx], used,
+                     base + view.inflation_m[rows_i, idx], view.responsibility[rows_i, idx],
+                     config, dims, n_steps, dt_s)
+
+
+def slot_rows(p_m: np.ndarray, v_mps: np.ndarray, pj: np.ndarray, vj: np.ndarray,
+              used: np.ndarray, pair_radius_m, responsibility, config: AvoidanceConfig,
+              dims: int, n_steps: int, dt_s: float):
+    """The rows of every agent i against the neighbours in its slots: positions pj and
+    velocities vj (n, M, 3) of the slots, ``used`` (n, M) bool, the pair radius (m) and the
+    responsibility λ (a number or (n, M) each). Returns (normals, offsets) as
+    :func:`swarm_rows`."""
     n, m, d = p_m.shape[0], config.max_neighbours, dims
     normals = np.zeros((n, n_steps, m, max(d, 1)))
     offsets = np.full((n, n_steps, m), np.nan)
     if d == 0 or n < 2:
         return normals, offsets
-    used = neighbours >= 0
-    idx = np.where(used, neighbours, 0)
-    pj, vj = p_m[idx], v_mps[idx]  # (n, M, 3)
     # Empty slots get a far, still stand-in so the geometry stays regular; masked below.
     pj = np.where(used[..., None], pj, p_m[:, None, :] + np.array([1e3, 0.0, 0.0]))
     vj = np.where(used[..., None], vj, 0.0)
@@ -134,9 +236,10 @@ def swarm_rows(p_m: np.ndarray, v_mps: np.ndarray, neighbours: np.ndarray,
     rows.args[1][:] = np.repeat(v_mps, m, axis=0)
     rows.args[2][:] = pj.reshape(n * m, 3)
     rows.args[3][:] = vj.reshape(n * m, 3)
-    rows.args[4][0] = 2.0 * radius_m
-    rows.args[5][0] = config.tau_s
-    rows.args[6][0] = dt_s
+    rows.args[4][:] = np.broadcast_to(pair_radius_m, (n, m)).reshape(n * m)
+    rows.args[5][:] = np.broadcast_to(responsibility, (n, m)).reshape(n * m)
+    rows.args[6][0] = config.tau_s
+    rows.args[7][0] = dt_s
     rows.evaluate()
     normals[..., :d] = rows.normals.reshape(n, m, n_steps, d).transpose(0, 2, 1, 3)
     offsets[:] = np.where(used[:, None, :],
@@ -150,13 +253,15 @@ class _PairRows:
     One pair: positions propagated at constant velocity to k = 1..N (orca.py,
     ``propagate_constant_velocity``), then ``halfplane_sx`` at each step on the first ``dims``
     axes. Mapped over the pairs, JIT-compiled (compiled.py) and bound to the arrays here:
-    inputs p_i, v_i, p_j, v_j (pairs, 3), then r_i + r_j, τ, T_s; outputs normals
-    (pairs, N, dims) and offsets (pairs, N)."""
+    inputs p_i, v_i, p_j, v_j (pairs, 3), the pair's radius r_i + r_j (+ inflation) and
+    responsibility λ (pairs,), then τ, T_s; outputs normals (pairs, N, dims) and offsets
+    (pairs, N)."""
 
     def __init__(self, dims: int, n_steps: int, pairs: int) -> None:
         one = _pair_function(dims, n_steps)
-        self.function = one.map(f"orca_rows_{dims}d_map", "serial", pairs, [4, 5, 6], [])
-        self.args = [np.zeros((pairs, 3)) for _ in range(4)] + [np.zeros(1) for _ in range(3)]
+        self.function = one.map(f"orca_rows_{dims}d_map", "serial", pairs, [6, 7], [])
+        self.args = ([np.zeros((pairs, 3)) for _ in range(4)]
+                     + [np.zeros(pairs) for _ in range(2)] + [np.zeros(1) for _ in range(2)])
         self.normals = np.zeros((pairs, n_steps, dims))
         self.offsets = np.zeros((pairs, n_steps))
         self.buffer, self.evaluate = compiled.bind(self.function, self.args,
@@ -169,15 +274,17 @@ def _pair_function(dims: int, n_steps: int) -> ca.Function:
     disk): 0.17 ms per tick for 8 agents, 7 slots and N = 10, against 0.66 ms for the same
     rows in numpy."""
     p_i, v_i, p_j, v_j = (ca.SX.sym(name, 3) for name in ("p_i", "v_i", "p_j", "v_j"))
-    r, tau, dt = ca.SX.sym("r"), ca.SX.sym("tau"), ca.SX.sym("dt")
+    r, lam = ca.SX.sym("r"), ca.SX.sym("lam")
+    tau, dt = ca.SX.sym("tau"), ca.SX.sym("dt")
     normals, offsets = [], []
     for k in range(1, n_steps + 1):
         lead = k * dt
         normal, offset = halfplane_sx((p_i + lead * v_i)[:dims], v_i[:dims],
-                                      (p_j + lead * v_j)[:dims], v_j[:dims], r, tau, dt)
+                                      (p_j + lead * v_j)[:dims], v_j[:dims], r, tau, dt, lam)
         normals.append(normal)
         offsets.append(offset)
-    return compiled.jit(ca.Function(f"orca_rows_{dims}d", [p_i, v_i, p_j, v_j, r, tau, dt],
+    return compiled.jit(ca.Function(f"orca_rows_{dims}d_pairwise",
+                                    [p_i, v_i, p_j, v_j, r, lam, tau, dt],
                                     [ca.horzcat(*normals), ca.horzcat(*offsets)]),
                         opt_level=1)
 
@@ -188,7 +295,7 @@ def _pair_rows(dims: int, n_steps: int, pairs: int) -> _PairRows:
 
 
 def right_hand_bias(p_m: np.ndarray, tangent: np.ndarray, config: AvoidanceConfig,
-                    dims: int) -> np.ndarray:
+                    dims: int, view: NeighbourView | None = None) -> np.ndarray:
     """Lateral reference velocity (n, 3) m/s that makes agents keep to their right (ours).
 
     Why: with 2D ORCA, two agents that meet head-on in the horizontal projection (on the
@@ -200,6 +307,9 @@ def right_hand_bias(p_m: np.ndarray, tangent: np.ndarray, config: AvoidanceConfi
     (1 − d/range) for the closest neighbour ahead of it within ``right_hand_range_m``
     horizontally. Agents meeting head-on then form two lanes and pass. Where the direction
     of travel is vertical (no horizontal heading) the rule is silent.
+
+    With a ``view`` (:class:`NeighbourView`), agent i sees the neighbours it knows, where it
+    believes they are (dense, O(n²)); without, every agent sees every other's ``p_m``.
     """
     n = p_m.shape[0]
     out = np.zeros((n, 3))
@@ -208,11 +318,19 @@ def right_hand_bias(p_m: np.ndarray, tangent: np.ndarray, config: AvoidanceConfi
     heading = tangent[:, :2]
     norm = np.linalg.norm(heading, axis=1)
     heading = heading / np.maximum(norm, 1e-9)[:, None]
-    # the pairs within range horizontally (k-d tree), each seen from both of its agents
-    i, j, _ = pairs_within(p_m[:, :2], config.right_hand_range_m)
-    i, j = np.r_[i, j], np.r_[j, i]
-    rel = p_m[j, :2] - p_m[i, :2]  # from i to j
-    dist = np.linalg.norm(rel, axis=-1)
+    if view is None:
+        # the pairs within range horizontally (k-d tree), each seen from both of its agents
+        i, j, _ = pairs_within(p_m[:, :2], config.right_hand_range_m)
+        i, j = np.r_[i, j], np.r_[j, i]
+        rel = p_m[j, :2] - p_m[i, :2]  # from i to j
+        dist = np.linalg.norm(rel, axis=-1)
+    else:
+        gap = view.positions_m[..., :2] - p_m[:, None, :2]
+        near = view.known & (np.einsum("ijk,ijk->ij", gap, gap)
+                             < config.right_hand_range_m ** 2)
+        i, j = np.nonzero(near)
+        rel = gap[i, j]
+        dist = np.linalg.norm(rel, axis=-1)
     ahead = (rel * heading[i]).sum(-1) > 0
     weight = np.where(ahead, 1.0 - dist / config.right_hand_range_m, 0.0)
     closest = np.zeros(n)

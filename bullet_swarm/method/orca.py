@@ -67,7 +67,7 @@ def _perpendicular(x_hat: np.ndarray) -> np.ndarray:
     return _unit_or(cross_z, n_z, n_z > 0.0, cross_x / np.where(n_x > 0.0, n_x, 1.0)[..., None])
 
 
-def orca_halfplanes(p_i, v_i, r_i, p_j, v_j, r_j, tau_s, dt_s):
+def orca_halfplanes(p_i, v_i, r_i, p_j, v_j, r_j, tau_s, dt_s, responsibility=0.5):
     """ORCA_i|j for agent i induced by neighbour j (van den Berg et al. 2011).
 
     The dimension ``d`` (2 or 3) is the last axis. All arrays broadcast against each other.
@@ -86,6 +86,11 @@ def orca_halfplanes(p_i, v_i, r_i, p_j, v_j, r_j, tau_s, dt_s):
         ORCA time horizon τ (s), > 0.
     dt_s : float or array_like, (...,)
         Control period (s), > 0: the horizon of the cut-off circle for overlapping agents.
+    responsibility : float or array_like, (...,)
+        The share λ of the avoidance agent i takes: the plane passes through ``v_i + λ·u``.
+        0.5 (the default) is ORCA's reciprocal share; 1 is full responsibility, what RVO2
+        does for static obstacles and what an agent takes towards a neighbour it knows will
+        not respond (docs/method.md, "Faults").
 
     Returns
     -------
@@ -99,7 +104,8 @@ def orca_halfplanes(p_i, v_i, r_i, p_j, v_j, r_j, tau_s, dt_s):
     With ``x = p_j - p_i``, ``w0 = v_i - v_j`` and ``r = r_i + r_j``, ``u`` is the smallest change of
     ``w0`` that brings it onto the boundary of the truncated cone (cut-off circle of centre ``x/τ``
     and radius ``r/τ``, or the cone's surface) and the normal is the boundary's outward normal
-    there. Agent i takes half the responsibility: the plane passes through ``v_i + u/2``.
+    there. Agent i takes half the responsibility: the plane passes through ``v_i + u/2``
+    (``v_i + λ·u`` with another ``responsibility`` λ).
     Overlapping agents (``|x| <= r``) use the cut-off circle with ``dt_s`` in place of ``tau_s``,
     as RVO2 does, so that they separate within one control period. See the module docstring for
     the degenerate cases.
@@ -161,14 +167,16 @@ def orca_halfplanes(p_i, v_i, r_i, p_j, v_j, r_j, tau_s, dt_s):
 
     normals = np.where(on_circle[..., None], n_circle, n_leg)
     u = np.where(on_circle[..., None], u_circle, u_leg)
-    offsets = _dot(normals, v_i + 0.5 * u)
+    lam = np.broadcast_to(np.asarray(responsibility, dtype=np.float64), batch)
+    offsets = _dot(normals, v_i + lam[..., None] * u)
     return normals, offsets
 
 
-def halfplane_sx(p_i, v_i, p_j, v_j, r, tau_s, dt_s):
+def halfplane_sx(p_i, v_i, p_j, v_j, r, tau_s, dt_s, responsibility=0.5):
     """:func:`orca_halfplanes` for one pair, on CasADi SX column vectors of length d (2 or 3).
 
-    ``r`` = r_i + r_j, ``tau_s`` and ``dt_s`` are scalars (SX or numbers). Returns the normal
+    ``r`` = r_i + r_j, ``tau_s``, ``dt_s`` and ``responsibility`` (λ: the plane passes
+    through v_i + λ·u) are scalars (SX or numbers). Returns the normal
     (d × 1) and the offset, with the same branches and degenerate-case fallbacks as the numpy
     version (every branch is evaluated and selected with ``if_else``, as ``np.where`` does).
     """
@@ -214,7 +222,7 @@ def halfplane_sx(p_i, v_i, p_j, v_j, r, tau_s, dt_s):
 
     normal = ca.if_else(on_circle, n_circle, n_leg)
     u = ca.if_else(on_circle, u_circle, u_leg)
-    return normal, ca.dot(normal, v_i + 0.5 * u)
+    return normal, ca.dot(normal, v_i + responsibility * u)
 
 
 def propagate_constant_velocity(p, v, n_steps, dt_s):

@@ -45,6 +45,9 @@ class Capabilities:
     for still air)."""
     force_sources: bool = False
     """``add_force_source(source)`` works (otherwise it raises TypeError)."""
+    rotor_faults: bool = False
+    """``fail_rotor(agent, rotor)``: from the next physics step on, that rotor gives no
+    thrust and no drag torque (the ``rotor_loss`` fault, bullet_swarm/sense)."""
 
 
 @dataclass(frozen=True)

@@ -19,12 +19,13 @@ from typing import Callable, Protocol
 import numpy as np
 
 from bullet_swarm import registry
-from bullet_swarm.method.avoidance import right_hand_bias
+from bullet_swarm.method.avoidance import AvoidanceRows, right_hand_bias
 from bullet_swarm.method.field import horizon_reference
 from bullet_swarm.method.mpc import SwarmMPC, spare_threads
 from bullet_swarm.models.base import Fleet
 from bullet_swarm.physics.world import World, agent_colors
 from bullet_swarm.scenario import Scenario
+from bullet_swarm.sense import layer as sense
 from bullet_swarm.sim import metrics, signals
 from bullet_swarm.sim.log import TrajectoryLog
 
@@ -109,6 +110,19 @@ def _check_rows(rows, name: str, n: int, horizon: int, slots: int, dims: int) ->
                          f"M <= avoidance.max_neighbours = {slots}, and {n}")
 
 
+def _stop_avoiding(faults, rows: AvoidanceRows, bias: np.ndarray):
+    """A drone that no longer avoids (bullet_swarm/sense/faults.py) gets no ORCA rows and
+    no right-hand rule: it follows the field alone. Returns (rows, bias)."""
+    off = ~faults.avoiding
+    if not off.any():
+        return rows, bias
+    offsets = rows.offsets.copy()
+    offsets[off] = np.nan
+    bias = bias.copy()
+    bias[off] = 0.0
+    return AvoidanceRows(rows.normals, offsets, np.where(off, 0, rows.neighbours)), bias
+
+
 class Observer(Protocol):
     """Something that watches the run (the video): called after every tick, closed at the end."""
 
@@ -134,6 +148,13 @@ def simulate(sc: Scenario, *, progress: bool = True,
     direction = sc.directions()
     avoidance = registry.AVOIDANCE.get(sc.avoidance.method)
     dims, slots = avoidance.dims, sc.avoidance.max_neighbours
+    # What the controllers know: the true state, or (noise, messages, faults) the sensing
+    # and communication layer's perception (bullet_swarm/sense).
+    layer = sense.SenseLayer(sc) if sense.needed(sc) else None
+    if layer is not None and not avoidance.uses_views:
+        raise ValueError(f"avoidance method {sc.avoidance.method!r} does not take a "
+                         "NeighbourView (uses_views is False): it cannot run with [sensing] "
+                         "noise, [comms] or [[faults]]")
     # A video renders in a worker process, which then holds a core.
     video = observers is not None and sc.video.enabled
     if threads is None:
@@ -168,6 +189,8 @@ def simulate(sc: Scenario, *, progress: bool = True,
             extra = dict(fleet.log_fields())
             for source in sources:
                 extra.update(source.log_fields())
+            if layer is not None:
+                extra.update(layer.log_fields())
             log = TrajectoryLog(n_ticks, n, extra)
             try:
                 if observers is not None:
@@ -177,18 +200,40 @@ def simulate(sc: Scenario, *, progress: bool = True,
                     t = tick * dt
                     c0 = clock()
                     model_row = fleet.log_row()
-                    ref = horizon_reference(curve, p, t, horizon, dt, sc.field.v_r_mps,
+                    seen = None
+                    if layer is not None:
+                        seen = layer.perceive(tick, t, p, v)
+                        for fault in seen.started:
+                            if fault.kind == "rotor_loss":
+                                fleet.fail_rotor(fault.agent, fault.rotor)
+                        model_row.update(layer.log_row(seen))
+                    pc, vc = (p, v) if seen is None else (seen.positions_m,
+                                                          seen.velocities_mps)
+                    ref = horizon_reference(curve, pc, t, horizon, dt, sc.field.v_r_mps,
                                             sc.field.k_f_per_m, direction)
                     here = ref.here
                     c1 = clock()
-                    bias = right_hand_bias(p, here.tangent, sc.avoidance, dims)
-                    rows = avoidance.rows(p, v, sc.avoidance, sc.agents.radius_m, horizon, dt)
+                    if seen is None:
+                        bias = right_hand_bias(p, here.tangent, sc.avoidance, dims)
+                        rows = avoidance.rows(p, v, sc.avoidance, sc.agents.radius_m,
+                                              horizon, dt)
+                    else:
+                        bias = right_hand_bias(pc, here.tangent, sc.avoidance, dims,
+                                               view=seen.view)
+                        rows = avoidance.rows(pc, vc, sc.avoidance, sc.agents.radius_m,
+                                              horizon, dt, view=seen.view)
                     _check_rows(rows, sc.avoidance.method, n, horizon, slots, dims)
+                    if seen is not None:
+                        rows, bias = _stop_avoiding(seen.faults, rows, bias)
                     x_ref = np.concatenate(
                         [ref.positions_m[:, 1:] + bias[:, None, :] * lead,
                          ref.velocities_mps[:, 1:] + bias[:, None, :]], axis=2)  # (n, N, 6)
+                    if seen is not None and seen.faults.frozen.any():
+                        frozen = seen.faults.frozen  # hover where it froze, at rest
+                        x_ref[frozen, :, :3] = seen.faults.freeze_point_m[frozen, None, :]
+                        x_ref[frozen, :, 3:] = 0.0
                     c2 = clock()
-                    res = controllers.solve(np.concatenate([p, v], axis=1), x_ref,
+                    res = controllers.solve(np.concatenate([pc, vc], axis=1), x_ref,
                                             rows.normals, rows.offsets, u_prev)
                     u = res.u_mps2
                     c3 = clock()
@@ -239,12 +284,18 @@ def simulate(sc: Scenario, *, progress: bool = True,
     except KeyboardInterrupt as exc:
         interrupted, stopped_by = True, signals.signal_name(exc)
     arrays = log.arrays()
-    summary = metrics.summarise(arrays, sc.footprint_radius_m, dt)
+    summary = metrics.summarise(arrays, sc.footprint_radius_m, dt,
+                                exclude_crashed=bool(sc.faults))
     summary["downwash"] = particles is not None
     summary["interrupted"] = interrupted
     summary["stopped_by"] = stopped_by  # the signal's name (SIGINT, SIGTERM, SIGHUP) or None
     summary["contacts"] = len(contacts)  # (tick, pair) samples in contact
     summary["collision_pairs"] = sorted({(int(i), int(j)) for _, i, j in contacts})
+    if sc.faults:
+        summary["faults"] = metrics.fault_metrics(arrays, sc.faults, sc.footprint_radius_m,
+                                                  dt, contacts)
+    if layer is not None:
+        summary.update(layer.summary())
     wall = time.perf_counter() - wall0
     summary["wall_time_s"] = wall
     summary["setup_time_s"] = setup_s

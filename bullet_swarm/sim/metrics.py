@@ -227,15 +227,109 @@ def jam_free(t_s: np.ndarray, jam: np.ndarray, dt_s: float) -> np.ndarray:
     return (recent == 0) & (t_s[:, None] >= JAM_RECOVERY_S)
 
 
-def summarise(log: dict, footprint_radius_m: float, dt_s: float) -> dict:
-    """All metrics of a run from its log (see ``log.TrajectoryLog.arrays`` for the keys)."""
+#: A drone whose centre of mass comes this low has crashed (m): a Crazyflie lying on the
+#: ground has its centre 1-3 cm up (its collision shapes reach ~2 cm below it), while no
+#: start or curve point may be below scenario.GROUND_CLEARANCE_M = 0.1 m.
+CRASH_HEIGHT_M = 0.05
+#: In the pair metrics a crashed drone is moved this far out along x (m, times one plus its
+#: index): out of every distance, overlap and jam, as if it had left the scene.
+OUT_OF_SCENE_M = 1e9
+
+
+def crashed_mask(positions_m: np.ndarray) -> np.ndarray:
+    """(T, n) True from the first tick a drone's centre is below CRASH_HEIGHT_M after it
+    has flown above it: a drone that has crashed stays crashed (positions that never rose
+    above it, as in a flat test scene, are not a crash)."""
+    low = positions_m[..., 2] < CRASH_HEIGHT_M
+    flown = np.logical_or.accumulate(~low, axis=0)
+    return np.logical_or.accumulate(low & flown, axis=0)
+
+
+def without_crashed(positions_m: np.ndarray, crashed: np.ndarray) -> np.ndarray:
+    """The positions with each crashed drone moved out of the scene (OUT_OF_SCENE_M) while
+    crashed, so that the pair metrics leave it out: a fallen drone is not a drone above
+    another (it is reported separately, summary ``crashed``)."""
+    far = np.zeros(positions_m.shape[1:])
+    far[:, 0] = OUT_OF_SCENE_M * (1.0 + np.arange(positions_m.shape[1]))
+    return np.where(crashed[..., None], far, positions_m)
+
+
+def crashes(t_s: np.ndarray, crashed: np.ndarray) -> list:
+    """The crashed drones: [{"agent", "time_s"}] (the first tick on the ground)."""
+    first = crashed.argmax(axis=0)
+    return [{"agent": int(a), "time_s": float(t_s[first[a]])}
+            for a in np.nonzero(crashed.any(axis=0))[0]]
+
+
+def fault_metrics(log: dict, faults, footprint_radius_m: float, dt_s: float,
+                  contacts: list) -> list:
+    """For each fault (bullet_swarm/sense/config.py FaultEvent), measured on the affected
+    drone a from the fault's tick on: the minimum horizontal distance between a and any
+    other drone (and which, when), the vertical-overlap time of pairs involving a, the
+    downwash impulse a received (downward, N·s; with the particles), the body contacts
+    involving a ((tick, pair) samples; quadrotor model), the minimum 3D distance, and when
+    a crashed (None if it did not). Crashed drones leave the distances and the overlap from
+    their crash on, as in :func:`summarise`."""
+    t, pos = log["t_s"], log["positions_m"]
+    n = pos.shape[1]
+    crashed = crashed_mask(pos)
+    scene = without_crashed(pos, crashed) if crashed.any() else pos
+    out = []
+    for fault in faults:
+        a = fault.agent
+        after = t >= fault.time_s - 0.5 * dt_s
+        others = np.arange(n) != a
+        row = {"agent": a, "kind": fault.kind, "time_s": fault.time_s,
+               "min_horizontal_distance_m": None, "min_horizontal_distance_to": None,
+               "min_horizontal_distance_at_s": None, "min_distance_3d_m": None,
+               "vertical_overlap_time_s": 0.0, "downwash_impulse_Ns": None,
+               "contacts": sum(1 for tc, i, j in contacts
+                               if a in (i, j) and tc >= fault.time_s - 0.5 * dt_s),
+               "crash_time_s": float(t[crashed[:, a].argmax()]) if crashed[:, a].any()
+               else None}
+        if after.any() and n > 1:
+            gap = scene[after][:, others, :] - scene[after][:, [a], :]
+            h = np.linalg.norm(gap[..., :2], axis=-1)  # (T', n - 1)
+            full = np.linalg.norm(gap, axis=-1)
+            alive = ~(crashed[after][:, others] | crashed[after][:, [a]])
+            if alive.any():
+                hm = np.where(alive, h, np.inf)
+                k = np.unravel_index(np.argmin(hm), hm.shape)
+                row.update(min_horizontal_distance_m=float(hm[k]),
+                           min_horizontal_distance_to=int(np.arange(n)[others][k[1]]),
+                           min_horizontal_distance_at_s=float(t[after][k[0]]),
+                           min_distance_3d_m=float(np.where(alive, full, np.inf).min()))
+                overlap = alive & (h < 2.0 * footprint_radius_m)
+                row["vertical_overlap_time_s"] = float(overlap.any(axis=1).sum() * dt_s)
+        if "downwash_impulse_Ns" in log:
+            row["downwash_impulse_Ns"] = float(
+                0.0 - log["downwash_impulse_Ns"][after, a, 2].sum())
+        out.append(row)
+    return out
+
+
+def summarise(log: dict, footprint_radius_m: float, dt_s: float,
+              exclude_crashed: bool = False) -> dict:
+    """All metrics of a run from its log (see ``log.TrajectoryLog.arrays`` for the keys).
+
+    ``exclude_crashed`` (the run loop sets it for a scenario with ``[[faults]]``): a drone
+    that crashes (:func:`crashed_mask`) leaves the pair metrics from then on, and the
+    crashes are listed under ``crashed`` (empty list: none). Without it the metrics are
+    those of every drone wherever it is, as before faults existed (a drone the downwash
+    knocks to the ground still counts)."""
     pos = log["positions_m"]
     t = log["t_s"]
     out: dict = {"duration_s": float(t[-1] + dt_s) if len(t) else 0.0,
                  "ticks": int(len(t)), "agents": int(pos.shape[1])}
     jam = None
+    scene = pos
+    if exclude_crashed:
+        crashed = crashed_mask(pos)
+        out["crashed"] = crashes(t, crashed)
+        if crashed.any():
+            scene = without_crashed(pos, crashed)
     if pos.shape[1] > 1 and len(t):
-        pairs_out, jam = pair_metrics(t, pos, footprint_radius_m, dt_s)
+        pairs_out, jam = pair_metrics(t, scene, footprint_radius_m, dt_s)
         out.update(pairs_out)
     out.update(path_following(t, log["curve_distance_m"]))
     if jam is not None:

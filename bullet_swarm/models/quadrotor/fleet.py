@@ -52,7 +52,8 @@ from bullet_swarm.models.quadrotor.control import (ControllerGains, GeometricCon
                                                   quat_to_rotmat)
 from bullet_swarm.models.quadrotor.kernel import STATE_SIZE, CompiledStep, reference_step
 from bullet_swarm.models.quadrotor.params import URDF_PATH, CrazyflieParams
-from bullet_swarm.models.quadrotor.rotors import MotorLag, rotor_thrusts_N, yaw_reaction_torque_Nm
+from bullet_swarm.models.quadrotor.rotors import (MotorLag, body_torques_Nm, rotor_thrusts_N,
+                                                  yaw_reaction_torque_Nm)
 from bullet_swarm.physics.wind import Wind, WindDrag
 from bullet_swarm.physics.world import World
 
@@ -128,7 +129,8 @@ class QuadrotorFleet:
         Heading each drone holds (0 at the start).
     """
 
-    capabilities = Capabilities(attitude=True, rotors=True, force_sources=True)
+    capabilities = Capabilities(attitude=True, rotors=True, force_sources=True,
+                                rotor_faults=True)
 
     def __init__(self, world: World, positions_m: np.ndarray, colors: np.ndarray,
                  params: CrazyflieParams = CrazyflieParams(),
@@ -177,6 +179,7 @@ class QuadrotorFleet:
         self._sources: list[ForceSource] = []
         self.step_index = 0
         self._rotor_pos_body = params.rotor_positions_m          # (4, 3)
+        self._rotor_alive: Optional[np.ndarray] = None  # (n, 4) 1.0/0.0 once a rotor fails
         self.air = air
         if air is not None:                 # the first source: the drag of the moving air
             self.add_force_source(WindDrag(air, np.full(n, params.drag_coeff_xy),
@@ -247,8 +250,30 @@ class QuadrotorFleet:
         return self._rpm.copy()
 
     def rotor_thrusts_N(self) -> np.ndarray:
-        """Thrust of each rotor during the last physics step, (n, 4), newtons."""
-        return rotor_thrusts_N(self._rpm, self.airframe)
+        """Thrust of each rotor during the last physics step, (n, 4), newtons (0 for a
+        failed rotor)."""
+        thrust = rotor_thrusts_N(self._rpm, self.airframe)
+        return thrust if self._rotor_alive is None else thrust * self._rotor_alive
+
+    # ----- faults -----
+    def fail_rotor(self, agent: int, rotor: int) -> None:
+        """From the next physics step on, rotor ``rotor`` (0-3, the airframe's order) of
+        drone ``agent`` gives neither thrust nor drag torque (a motor or propeller lost in
+        flight). The inner loop is not told: it keeps commanding all four rotors, so the
+        drone rolls over and falls (bullet_swarm/sense, docs/method.md "Faults")."""
+        if not (0 <= agent < self.n and 0 <= rotor < 4):
+            raise ValueError(f"no rotor {rotor} of drone {agent} (n = {self.n}, rotors 0-3)")
+        if self._rotor_alive is None:
+            self._rotor_alive = np.ones((self.n, 4))
+        self._rotor_alive[agent, rotor] = 0.0
+
+    def _remove_failed_rotors(self, rpm: np.ndarray, force: np.ndarray,
+                              torque: np.ndarray) -> None:
+        """Subtract the failed rotors' share from the rotors' body-frame wrench (in place):
+        thrust along body z and r × T ẑ plus the drag reaction, as rotors.body_torques_Nm."""
+        lost = rpm * (1.0 - self._rotor_alive)
+        force[:, 2] -= rotor_thrusts_N(lost, self.airframe).sum(axis=1)
+        torque -= body_torques_Nm(lost, self.airframe)
 
     # ----- log -----
     def log_fields(self) -> LogFields:
@@ -302,6 +327,8 @@ class QuadrotorFleet:
         kernel = self._kernel
         kernel.state[...] = raw
         kernel()
+        if self._rotor_alive is not None:
+            self._remove_failed_rotors(kernel.rpm, kernel.force_N, kernel.torque_Nm)
         forces, torques = kernel.force_N, kernel.torque_Nm
         if self._sources:
             now = self._gather(StepState(raw), kernel.external)
@@ -374,6 +401,8 @@ class QuadrotorFleet:
         pos = raw[:, 0:3]
         rot = quat_to_rotmat(raw[:, 3:7])
         rpm, _, _ = reference_step(self.controller, self._motors, raw, setpoint)
+        if self._rotor_alive is not None:
+            rpm = rpm * self._rotor_alive                            # failed rotors: nothing
         thrust = rotor_thrusts_N(rpm, self.airframe)                 # (n, 4)
         yaw_torque = yaw_reaction_torque_Nm(rpm, self.airframe)     # (n,)
         body_z = rot[:, :, 2]                                        # (n, 3)

@@ -1,0 +1,132 @@
+"""The scenario sections of the sensing and communication layer and of the faults.
+
+``[sensing]`` (each agent's estimate of its own state, and the conservative ORCA radius),
+``[comms]`` (the broadcast messages neighbours are known by), ``[response]`` (how a
+cooperative agent treats a neighbour it has detected as non-responsive) and ``[[faults]]``
+(scheduled events: at ``time_s``, drone ``agent`` becomes ``kind``). Every default here is
+"off": a scenario without these sections runs exactly as before the layer existed
+(docs/method.md, "Sensing, communication and faults").
+
+Pure configuration: no numpy state, nothing simulated.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+from bullet_swarm.config import PYTHON_SOURCE, ScenarioError, Section, option
+
+#: The fault kinds (docs/method.md, "Faults"): ``noncooperative`` keeps following its path
+#: and ignores ORCA; ``freeze`` hovers where it is; ``rotor_loss`` loses the thrust of one
+#: rotor (quadrotor model only: it falls); ``silent`` sends no more messages.
+FAULT_KINDS = ("noncooperative", "freeze", "rotor_loss", "silent")
+#: Fault kinds after which the drone no longer avoids anyone (its own ORCA rows dropped).
+NOT_AVOIDING = ("noncooperative", "freeze", "rotor_loss")
+
+
+@dataclasses.dataclass(frozen=True)
+class SensingConfig(Section):
+    """``[sensing]``: each agent's estimate of its own state is the truth plus noise, and the
+    option that makes ORCA conservative about what the agent does not know exactly."""
+
+    position_sigma_m: float = option(0.0, "std. dev. of the white noise on each agent's own "
+                                     "position estimate, per axis, m (0 = exact)", lo=0.0,
+                                     hi=1.0)
+    velocity_sigma_mps: float = option(0.0, "std. dev. of the white noise on each agent's own "
+                                       "velocity estimate, per axis, m/s (0 = exact)", lo=0.0,
+                                       hi=1.0)
+    position_bias_m: float = option(0.0, "std. dev. of a constant per-agent position offset, "
+                                    "drawn once per run, per axis, m (0 = none)", lo=0.0,
+                                    hi=1.0)
+    velocity_bias_mps: float = option(0.0, "std. dev. of a constant per-agent velocity offset, "
+                                      "drawn once per run, per axis, m/s (0 = none)", lo=0.0,
+                                      hi=1.0)
+    conservative_radius: bool = option(True, "when the sensing noise or the messages are on, "
+                                       "grow each ORCA pair radius by the uncertainty: "
+                                       "speed x message age + sigmas x position std. dev.")
+    conservative_speed_mps: float = option(0.0, "the speed bound in that growth, m/s; 0 = "
+                                           "the MPC's mpc.v_max_mps", lo=0.0, hi=20.0)
+    conservative_sigmas: float = option(3.0, "how many std. devs. of the combined position "
+                                        "uncertainty the pair radius grows by", lo=0.0,
+                                        hi=10.0)
+
+    @property
+    def noisy(self) -> bool:
+        """True when any of the noise or bias is on."""
+        return any(x > 0.0 for x in (self.position_sigma_m, self.velocity_sigma_mps,
+                                     self.position_bias_m, self.velocity_bias_mps))
+
+
+@dataclasses.dataclass(frozen=True)
+class CommsConfig(Section):
+    """``[comms]``: neighbours are known only from broadcast messages (off: every agent
+    knows every other's state at once, as in the paper)."""
+
+    enabled: bool = option(False, "neighbours' states reach an agent only as broadcast "
+                           "messages (rate, latency, loss, range below)")
+    rate_hz: float = option(20.0, "broadcast rate of each agent, Hz; at most the control "
+                            "rate 1/mpc.T_s (messages leave at control ticks)", lo=0.0,
+                            lo_open=True, hi=1000.0)
+    latency_s: float = option(0.0, "delay from sending to receiving, s (rounded up to whole "
+                              "control periods)", lo=0.0, hi=10.0)
+    loss: float = option(0.0, "probability that a message does not reach a given receiver "
+                         "(independent per message and receiver)", lo=0.0, hi=1.0)
+    range_m: float = option(0.0, "messages reach receivers at most this far (3D, at "
+                            "sending), m; 0 = any distance", lo=0.0)
+    timeout_s: float = option(1.0, "a neighbour whose latest message is older than this is "
+                              "forgotten (no longer avoided), s", lo=0.0, lo_open=True,
+                              hi=60.0)
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.timeout_s <= self.latency_s:
+            raise ScenarioError(PYTHON_SOURCE, "timeout_s", self.timeout_s,
+                                f"must exceed comms.latency_s = {self.latency_s:g} s (every "
+                                "message would be forgotten on arrival)")
+
+
+@dataclasses.dataclass(frozen=True)
+class ResponseConfig(Section):
+    """``[response]``: how a cooperative agent treats a neighbour it has detected as
+    non-responsive (docs/method.md, "Responsibility and detection")."""
+
+    nonresponsive_share: float = option(1.0, "share λ of the avoidance an agent takes towards "
+                                        "a neighbour detected as non-responsive: its ORCA "
+                                        "half-plane passes through v + λu (1 = full, as "
+                                        "RVO2 for obstacles; 0.5 = reciprocal, as for the "
+                                        "others)", lo=0.5, hi=1.0)
+    silence_s: float = option(0.5, "with comms on, a neighbour not heard from for longer "
+                              "than this counts as non-responsive, s", lo=0.0, lo_open=True,
+                              hi=60.0)
+
+
+@dataclasses.dataclass(frozen=True)
+class FaultEvent(Section):
+    """One ``[[faults]]`` table: at ``time_s`` drone ``agent`` becomes ``kind``, for the
+    rest of the run."""
+
+    time_s: float = option(0.0, "when the fault starts, s from the start of the run", lo=0.0)
+    agent: int = option(0, "the drone's index (0-based)", lo=0)
+    kind: str = option("noncooperative", "what happens to it", choices=FAULT_KINDS)
+    rotor: int = option(0, "for rotor_loss: which rotor stops (0-3, the airframe's order)",
+                        lo=0, hi=3)
+
+
+def check_scenario(sc) -> None:
+    """The rules of these sections that involve the rest of the scenario (``sc``: a
+    bullet_swarm.scenario.Scenario): fault agents that exist, rotor loss only for a model
+    with rotors, a broadcast rate the control ticks can carry. Raises ScenarioError."""
+    from bullet_swarm import registry
+    file, n = PYTHON_SOURCE, sc.agents.count
+    for k, fault in enumerate(sc.faults):
+        if fault.agent >= n:
+            raise ScenarioError(file, f"faults[{k}].agent", fault.agent,
+                                f"must be an agent index below agents.count = {n}")
+        if fault.kind == "rotor_loss" and not registry.MODELS.get(sc.model).rotors:
+            raise ScenarioError(file, f"faults[{k}].kind", fault.kind,
+                                f"needs a model with rotors (model = 'quadrotor'); model "
+                                f"{sc.model!r} has none to lose")
+    if sc.comms.enabled and sc.comms.rate_hz * sc.mpc.T_s > 1.0 + 1e-9:
+        raise ScenarioError(file, "comms.rate_hz", sc.comms.rate_hz,
+                            f"must be at most the control rate 1/mpc.T_s = "
+                            f"{1 / sc.mpc.T_s:g} Hz (messages leave at control ticks)")
