@@ -128,3 +128,18 @@ def test_packaged_files_are_found_when_the_source_tree_shadows_the_install(monke
     assert resources.scenario_dir() == repo / "scenarios"
     assert "paper_motion_8" in resources.scenario_names()
     assert resources.asset("crazyflie21.urdf").is_file()
+
+
+def test_every_subpackage_is_in_the_wheel():
+    """pyproject.toml lists the packages the wheel carries by hand (two of them are mapped
+    from top-level folders): a new subpackage missing from the list would import from a
+    checkout and be absent from an installed wheel."""
+    import tomllib
+
+    root = Path(__file__).resolve().parent.parent
+    listed = set(tomllib.loads((root / "pyproject.toml").read_text())
+                 ["tool"]["setuptools"]["packages"])
+    found = {".".join(init.parent.relative_to(root).parts)
+             for init in (root / "bullet_swarm").rglob("__init__.py")}
+    assert found, "no package found"
+    assert found - listed == set(), f"subpackages missing from pyproject.toml: {found - listed}"
