@@ -13,8 +13,14 @@ Run: ``python bench/render_speed.py`` (headless; about 3 minutes on 2 cores). Pr
    process (``worker``, the default) or in the simulation's process (``here``), and without
    video; median of ``--runs`` runs: wall time, real-time factor (simulated / wall time), and
    the wall time per video frame above the run without video.
-3. The MP4 writer's throughput.
-4. Re-rendering a saved run from its log (``python -m bullet_swarm.render``,
+3. ``FrameRenderer.render`` at scale: the 1024 agents of ``swarm_1024`` (``--swarm-scenario``)
+   at 1280x480, synthetic poses along its coil (each agent at its start parameter, moving
+   in its direction at ``SWARM_SPEED_MPS``, so that every frame moves every body and the
+   trails are as long as the fastest flight makes them), with and without air particles
+   scattered below the agents: median ms per frame and fps. ``--swarm`` prints only this
+   table.
+4. The MP4 writer's throughput.
+5. Re-rendering a saved run from its log (``python -m bullet_swarm.render``,
    bullet_swarm.output.replay.rerender): ``paper_motion_8`` run for its whole 120 s without
    video, then its video drawn at 1280x480 and 30 fps with TinyRenderer, in 1 and 2 jobs
    (processes drawing parts of it at once): wall time, real-time factor (simulated seconds
@@ -127,6 +133,72 @@ def time_video(size, frames: int) -> float:
         return frames / (time.perf_counter() - t0)
 
 
+SWARM_SCENARIO = "swarm_1024"
+SWARM_SIZE = (1280, 480)
+SWARM_SPEED_MPS = 0.5
+"""Speed of the synthetic poses of table 3: the agents' velocity bound (``mpc.v_max_mps``'s
+default), the fastest they fly, so the longest trails."""
+
+
+def time_swarm(renderer: str, scenario: str, size, frames: int, n_particles: int) -> dict:
+    """Median ms per frame of FrameRenderer.render for a scenario's agents on its curve."""
+    from bullet_swarm.method.curves import sample_curve
+
+    sc = scenario_mod.load(scenario)
+    n = sc.agents.count
+    s0 = (np.array(sc.agents.s0, float) if sc.agents.s0 else
+          2 * np.pi * np.arange(n) / n)
+    direction = (np.array(sc.agents.direction, float) if sc.agents.direction
+                 else np.ones(n))
+    curve = sample_curve(sc.curve, 0.0)
+    length_m = float(np.linalg.norm(np.diff(curve, axis=0), axis=1).sum())
+    ds = SWARM_SPEED_MPS / RUN_FPS * 2 * np.pi / length_m       # rad of s per frame
+    rng = np.random.default_rng(0)
+    with World() as world:
+        colors = agent_colors(n)
+        ids = world.add_marker_bodies(sc.curve.position(s0, 0.0), sc.agents.radius_m, colors)
+        t0 = time.perf_counter()
+        with FrameRenderer(world.client, ids, colors, curve, size=size, renderer=renderer,
+                           footprint_sum_m=2 * sc.footprint_radius_m) as fr:
+            open_s = time.perf_counter() - t0
+            if fr.backend.name != renderer:
+                raise RenderBackendError(f"{renderer} unavailable")
+            times = []
+            for k in range(frames + 3):
+                pos = sc.curve.position(s0 + direction * ds * k, 0.0)
+                world.set_positions(ids, pos)
+                parts = None
+                if n_particles:
+                    parts = (pos[rng.integers(0, n, n_particles)]
+                             + rng.normal(0.0, 0.04, (n_particles, 3)) * [1, 1, 0]
+                             - [0, 0, 1] * rng.uniform(0.05, 0.8, (n_particles, 1)))
+                t0 = time.perf_counter()
+                fr.render(k / RUN_FPS, pos, 0.3, parts)
+                times.append(time.perf_counter() - t0)
+    return {"agents": n, "ms_per_frame": 1e3 * float(np.median(times[3:])),
+            "open_s": open_s}
+
+
+def swarm_table(renderers, frames: int, scenario: str = SWARM_SCENARIO, size=SWARM_SIZE,
+                particles=(0, 100_000)) -> list[dict]:
+    print(f"\nFrameRenderer.render at scale: {scenario}'s agents on its curve, synthetic poses "
+          f"at {SWARM_SPEED_MPS:g} m/s, {size[0]}x{size[1]}, median of {frames} frames")
+    print(f"{'renderer':8} {'agents':>6} {'particles':>9} {'ms/frame':>9} {'fps':>6} "
+          f"{'open s':>7}")
+    rows = []
+    for renderer in renderers:
+        for n_p in particles:
+            try:
+                r = time_swarm(renderer, scenario, size, frames, n_p)
+            except RenderBackendError as err:
+                print(f"{renderer:8} skipped: {err}")
+                break
+            rows.append({"renderer": renderer, "particles": n_p, **r})
+            print(f"{renderer:8} {r['agents']:>6} {n_p:>9} {r['ms_per_frame']:>9.1f} "
+                  f"{1e3 / r['ms_per_frame']:>6.1f} {r['open_s']:>7.2f}", flush=True)
+    return rows
+
+
 RERENDER_SCENARIO = "paper_motion_8"
 
 
@@ -232,6 +304,7 @@ def main(renderers=("egl", "tiny"), sizes=((640, 480), (1280, 720)), particles=(
     out = {"frames": frame_table(renderers, sizes, particles, frames, n_agents)}
     if runs:
         out["runs"] = run_table(renderers, run_sizes, runs)
+    out["swarm"] = swarm_table(renderers, frames)
     print("\nVideoWriter (libx264 veryfast, crf 20), write + close:")
     for size in sizes:
         print(f"  {size[0]}x{size[1]}: {time_video(size, 60):.0f} frames/s")
@@ -244,10 +317,16 @@ if __name__ == "__main__":
     ap.add_argument("--frames", type=int, default=30, help="frames per row of table 1")
     ap.add_argument("--agents", type=int, default=8)
     ap.add_argument("--runs", type=int, default=3, help="runs per row of table 2 (0: none)")
-    ap.add_argument("--rerender", action="store_true", help="only table 4 (re-rendering)")
+    ap.add_argument("--rerender", action="store_true", help="only table 5 (re-rendering)")
+    ap.add_argument("--swarm", action="store_true", help="only table 3 (at scale)")
+    ap.add_argument("--swarm-scenario", default=SWARM_SCENARIO)
+    ap.add_argument("--renderers", default="egl,tiny", help="comma-separated")
     args = ap.parse_args()
+    renderers = tuple(args.renderers.split(","))
     if args.rerender:
         rerender_table(runs=max(1, args.runs))
+    elif args.swarm:
+        swarm_table(renderers, args.frames, args.swarm_scenario)
     else:
-        main(frames=args.frames, n_agents=args.agents, runs=args.runs)
+        main(renderers, frames=args.frames, n_agents=args.agents, runs=args.runs)
     sys.exit(0)

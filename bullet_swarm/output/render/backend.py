@@ -399,17 +399,28 @@ class RenderClient:
     _scene_version: int = field(default=0, repr=False)
     _images: dict = field(default_factory=dict, repr=False)
     _spheres: tuple | None = field(default=None, repr=False)
+    _sphere_layout: tuple | None = field(default=None, repr=False)
+    _shape_count: int = field(default=0, repr=False)
 
     # What an image costs, by back-end: a fixed part and a part per pixel, in pixels' worth
     # (measured on llvmpipe, 2 cores: EGL 1.4 ms + 34 ns/px, TinyRenderer 0.3 ms + 40 ns/px,
     # most of it PyBullet copying the pixels about). Deciding where to draw only the parts of
     # a view that hold bodies (see .frame) only needs their ratio.
     IMAGE_COST_PX = {"egl": 40_000, "tiny": 7_500}
+    BODY_COST_PX = {"egl": 200, "tiny": 400}
+    """...and a part per copied shape, whether it falls in the image or not (measured the same
+    way with 8 to 1 024 spheres: EGL 7 µs, TinyRenderer 17 µs per shape and image)."""
     CLEAR_DEPTH = {"egl": 1.0, "tiny": float(np.float32(1.0 - 2.0 ** -24))}
     """The depth-buffer value of pixels where nothing is drawn."""
     CLEAR_RGB = {"egl": (178, 178, 204), "tiny": (255, 255, 255)}
 
     # --- mirroring ------------------------------------------------------------------------
+
+    def image_cost_px(self) -> float:
+        """What one more image costs beyond its pixels, in pixels' worth (see
+        :attr:`IMAGE_COST_PX`): the fixed part and the part for the shapes it draws."""
+        return (self.IMAGE_COST_PX.get(self.name, 0)
+                + self.BODY_COST_PX.get(self.name, 0) * self._shape_count)
 
     @property
     def scene_version(self) -> int:
@@ -438,6 +449,10 @@ class RenderClient:
             self._copies[new] = self._copy_body(scene, new, ground_z_m)
         poses = [tuple(scene.pose(body, link.link))
                  for body, links in self._copies.items() for link in links]
+        if changed:
+            self._sphere_layout = None
+            self._shape_count = sum(len(link.ids) for links in self._copies.values()
+                                    for link in links)
         if changed or poses != self._poses:
             self._scene_version += 1
             self._images.clear()
@@ -474,30 +489,36 @@ class RenderClient:
             copy.radii_m.append(_bounding_radius(geom, dims))
         return list(by_link.values())
 
-    def bounding_spheres(self) -> list[tuple[np.ndarray, np.ndarray]]:
-        """Per copied body, spheres that hold its visual shapes at the poses of the last
-        :meth:`sync`: centres (k, 3) and radii (k,), metres (a radius may be inf)."""
+    def bounding_spheres(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Spheres that hold the copies' visual shapes at the poses of the last :meth:`sync`:
+        centres (k, 3) and radii (k,), metres (a radius may be inf), and the body each holds
+        (k,), an index in the order of the bodies, nondecreasing. Arrays computed at once for
+        all shapes: the layout (which pose, offset and radius each sphere has) is kept while
+        no body is added or removed."""
         if self._poses is None:
-            return []
+            return np.zeros((0, 3)), np.zeros(0), np.zeros(0, np.int64)
         if self._spheres is not None and self._spheres[0] == self._scene_version:
             return self._spheres[1]
-        offsets, radii, pose_of, body_of = [], [], [], []
-        k = 0
-        for b, links in enumerate(self._copies.values()):
-            for link in links:
-                offsets.extend(link.offsets_m)
-                radii.extend(link.radii_m)
-                pose_of.extend([k] * len(link.ids))
-                body_of.extend([b] * len(link.ids))
-                k += 1
-        out = []
-        if offsets:
+        if self._sphere_layout is None:
+            offsets, radii, pose_of, body_of = [], [], [], []
+            k = 0
+            for b, links in enumerate(self._copies.values()):
+                for link in links:
+                    offsets.extend(link.offsets_m)
+                    radii.extend(link.radii_m)
+                    pose_of.extend([k] * len(link.ids))
+                    body_of.extend([b] * len(link.ids))
+                    k += 1
+            self._sphere_layout = (np.asarray(offsets, float).reshape(-1, 3),
+                                   np.asarray(radii, float), np.asarray(pose_of, np.int64),
+                                   np.asarray(body_of, np.int64))
+        offsets, radii, pose_of, body_of = self._sphere_layout
+        centres = np.zeros((0, 3))
+        if len(offsets):
             pos = np.array([q[0] for q in self._poses], float).reshape(-1, 3)[pose_of]
             orn = np.array([q[1] for q in self._poses], float).reshape(-1, 4)[pose_of]
-            centres = pos + _rotate(orn, np.asarray(offsets, float))
-            radii_a, body_a = np.asarray(radii, float), np.asarray(body_of)
-            cuts = np.flatnonzero(np.diff(body_a)) + 1
-            out = list(zip(np.split(centres, cuts), np.split(radii_a, cuts)))
+            centres = pos + _rotate(orn, offsets)
+        out = (centres, radii, body_of)
         self._spheres = (self._scene_version, out)
         return out
 

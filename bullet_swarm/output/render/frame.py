@@ -20,11 +20,15 @@ matrices (:mod:`.camera`), hidden where the depth buffer says something is in fr
 
 Text is drawn with PIL (``ImageDraw``), which matplotlib already depends on.
 
-Speed (a frame costs tens of milliseconds on two cores, see ``bench/render_speed.py``): what
-does not move is computed once per camera (the ground, the curve's pixels, the caption's
+Speed (a frame costs tens of milliseconds on two cores, 8 or 1 024 agents, see
+``bench/render_speed.py``): what does not move is computed once per camera (the ground and
+each pixel's ground point, the curve's pixels, the trails' samples once drawn, the caption's
 words); what moves is drawn through flat pixel indices a colour channel at a time (numpy's
-fast kind of fancy indexing); a frame that repeats the scene of the one before (video frame
-rate above the control rate) reuses the back-end's images.
+fast kind of fancy indexing), for all agents at once (no Python loop over agents: rings,
+trails and drop shadows are each one batch of samples or pixels); a frame that repeats the
+scene of the one before (video frame rate above the control rate) reuses the back-end's
+images. At scale the trails are decimated (at most :data:`TRAIL_SEGMENTS_MAX` segments a
+view) and rings a few pixels across get fewer vertices.
 """
 
 from __future__ import annotations
@@ -95,8 +99,16 @@ def _splat(img: np.ndarray, xy_px: np.ndarray, rgb: np.ndarray, size_px: int,
     Later dots cover earlier ones; with ``alpha`` < 1 each pixel is blended once."""
     if len(xy_px) == 0:
         return
+    _splat_px(img, np.floor(xy_px).astype(np.int64), rgb, size_px, alpha)
+
+
+def _splat_px(img: np.ndarray, base_xy: np.ndarray, rgb: np.ndarray, size_px: int,
+              alpha: float = 1.0) -> None:
+    """:func:`_splat` at the integer pixels ``base_xy`` (N, 2)."""
+    if len(base_xy) == 0:
+        return
     h, w = img.shape[:2]
-    pix, ok = _brush_pixels(np.floor(xy_px).astype(np.int64), w, h, size_px)
+    pix, ok = _brush_pixels(base_xy, w, h, size_px)
     ok = ok.ravel()
     idx = pix.ravel()[ok]
     col = np.asarray(rgb, float)
@@ -148,22 +160,27 @@ def _visible(camera: Camera, depth_buffer: np.ndarray | None, points_m: np.ndarr
     return xy, inside
 
 
-def _segment_samples(camera: Camera, a_m: np.ndarray, b_m: np.ndarray, step_px: float = 0.7):
+def _segment_samples(camera: Camera, a_m: np.ndarray, b_m: np.ndarray, step_px: float = 0.7,
+                     include_end: bool = True):
     """World-space points along segments a→b, about ``step_px`` apart once projected (sampled
-    in world space, so that perspective foreshortening is right), and each one's segment."""
+    in world space, so that perspective foreshortening is right), and each one's segment.
+    ``include_end=False`` leaves out each segment's end point b: for segments that form a
+    polyline (each one's end the next one's start) that point is drawn once, not twice."""
     xa, _, _ = camera.project(a_m)
     xb, _, _ = camera.project(b_m)
     length = np.linalg.norm(xb - xa, axis=1)
     length = np.where(np.isfinite(length), length, 0.0)
     k = np.clip(np.ceil(length / step_px), 1, 4000).astype(np.int64)
-    seg = np.repeat(np.arange(len(a_m)), k + 1)
-    starts = np.cumsum(k + 1) - (k + 1)
-    t = (np.arange(len(seg)) - np.repeat(starts, k + 1)) / np.repeat(k, k + 1)
+    per = k + 1 if include_end else k
+    seg = np.repeat(np.arange(len(a_m)), per)
+    starts = np.cumsum(per) - per
+    t = (np.arange(len(seg)) - np.repeat(starts, per)) / np.repeat(k, per)
     return a_m[seg] + t[:, None] * (b_m[seg] - a_m[seg]), seg
 
 
-def _draw_segments(img, camera, depth_buffer, a_m, b_m, rgb, size_px) -> None:
-    pts, seg = _segment_samples(camera, a_m, b_m)
+def _draw_segments(img, camera, depth_buffer, a_m, b_m, rgb, size_px,
+                   include_end: bool = True) -> None:
+    pts, seg = _segment_samples(camera, a_m, b_m, include_end=include_end)
     xy, ok = _visible(camera, depth_buffer, pts)
     col = np.asarray(rgb, float)
     col = col[seg[ok]] if col.ndim == 2 else col
@@ -206,6 +223,34 @@ def _draw_fixed_line(img, camera: Camera, depth_buffer, line: _FixedLine, rgb) -
          np.asarray(rgb, float).astype(np.uint8))
 
 
+@dataclass(frozen=True)
+class _TrailPiece:
+    """The samples of one trail segment per agent, as one fixed camera sees them (see
+    :meth:`FrameRenderer._draw_trails`): their pixels (column, row, flat index), eye depths
+    and agents; only those inside the image."""
+
+    x_px: np.ndarray
+    y_px: np.ndarray
+    pixel: np.ndarray
+    depth_m: np.ndarray
+    agent: np.ndarray
+
+
+def _trail_piece(camera: Camera, a_m: np.ndarray, b_m: np.ndarray, n_agents: int):
+    """:class:`_TrailPiece` s of the segments a→b, (k·n, 3) for k pieces of ``n_agents``
+    segments each (piece-major), one per piece; each segment without its end point (the next
+    piece's start: the trail is a polyline)."""
+    pts, seg = _segment_samples(camera, a_m, b_m, include_end=False)
+    xy, depth, inside = camera.project(pts)
+    xy, depth, seg = xy[inside], depth[inside], seg[inside]
+    x = xy[:, 0].astype(np.int64)
+    y = xy[:, 1].astype(np.int64)
+    cuts = np.searchsorted(seg, n_agents * np.arange(1, len(a_m) // max(n_agents, 1)))
+    parts = zip(*(np.split(v, cuts) for v in (x, y, y * camera.width_px + x, depth,
+                                                 seg % max(n_agents, 1))))
+    return [_TrailPiece(*part) for part in parts]
+
+
 TILE_PAD_PX = 2
 """Margin round a body's projected bounding box when only the parts of a view holding bodies
 are drawn."""
@@ -215,38 +260,59 @@ def _gl(matrix: np.ndarray) -> list[float]:
     return [float(v) for v in np.asarray(matrix).T.ravel()]
 
 
-def _body_rects(camera: Camera, spheres) -> list[tuple[int, int, int, int]] | None:
-    """Pixel rectangles (x0, y0, x1, y1), half-open, that hold each body's image: the bounding
-    box of its bounding spheres' cubes, projected (a convex solid in front of the camera
-    projects inside the hull of its cube's corners), plus :data:`TILE_PAD_PX`. Bodies outside
-    the view get none. None when some body cannot be bounded: unknown extent (meshes), or
-    reaching behind the camera."""
-    if not spheres:
-        return []
-    signs = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], float)
-    counts = np.array([len(r) for _, r in spheres])
-    centres = np.vstack([c for c, _ in spheres])
-    radii = np.concatenate([r for _, r in spheres])
+def _body_rects(camera: Camera, spheres) -> np.ndarray | None:
+    """Pixel rectangles (x0, y0, x1, y1), half-open, (k, 2) int, that hold each body's image:
+    the bounding box of its bounding spheres' cubes, projected (a convex solid in front of the
+    camera projects inside the hull of its cube's corners), plus :data:`TILE_PAD_PX`. Bodies
+    outside the view get none. None when some body cannot be bounded: unknown extent (meshes),
+    or reaching behind the camera. ``spheres``: :meth:`.RenderClient.bounding_spheres`."""
+    centres, radii, body = spheres
+    if len(centres) == 0:
+        return np.zeros((0, 4), np.int64)
     if not np.all(np.isfinite(radii)) or not np.all(np.isfinite(centres)):
         return None
+    signs = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], float)
     corners = centres[:, None, :] + radii[:, None, None] * signs[None]
     xy, depth, _ = camera.project(corners.reshape(-1, 3))
     if np.any(depth <= 1e-6) or not np.all(np.isfinite(xy)):
         return None
-    starts = np.r_[0, np.cumsum(8 * counts)[:-1]]
+    starts = 8 * np.flatnonzero(np.r_[True, body[1:] != body[:-1]])    # spheres by body
     lo = np.floor(np.minimum.reduceat(xy, starts, axis=0)).astype(np.int64) - TILE_PAD_PX
     hi = np.ceil(np.maximum.reduceat(xy, starts, axis=0)).astype(np.int64) + TILE_PAD_PX + 1
     lo = np.maximum(lo, 0)
     hi = np.minimum(hi, [camera.width_px, camera.height_px])
     keep = np.all(hi > lo, axis=1)
-    return [(int(a), int(b), int(c), int(d))
-            for (a, b), (c, d) in zip(lo[keep], hi[keep])]
+    return np.column_stack([lo[keep], hi[keep]])
+
+
+MERGE_RECTS_MAX = 32
+"""Most rectangles merged pair by pair (each merge compares all pairs: cubic in their number);
+more are first gathered on a grid of about this many cells (see :func:`_merge_rects`)."""
+
+
+def _grid_rects(r: np.ndarray, cells: int) -> np.ndarray:
+    """The union (bounding box) of the rectangles ``r`` (k, 4) whose centres fall in each cell
+    of a grid of about ``cells`` square-ish cells over their extent; one row per cell used."""
+    lo, hi = r[:, :2].min(axis=0), r[:, 2:].max(axis=0)
+    side = max(float(np.sqrt((hi - lo).prod() / cells)), 1.0)
+    shape = np.maximum(np.ceil((hi - lo) / side), 1).astype(np.int64)
+    centre = 0.5 * (r[:, :2] + r[:, 2:])
+    ij = np.minimum(((centre - lo) / side).astype(np.int64), shape - 1)
+    cell = ij[:, 1] * shape[0] + ij[:, 0]
+    order = np.argsort(cell, kind="stable")
+    cell, r = cell[order], r[order]
+    starts = np.flatnonzero(np.r_[True, cell[1:] != cell[:-1]])
+    return np.column_stack([np.minimum.reduceat(r[:, :2], starts, axis=0),
+                            np.maximum.reduceat(r[:, 2:], starts, axis=0)])
 
 
 def _merge_rects(rects, image_cost_px: float) -> list[tuple[int, int, int, int]]:
     """Merge rectangles while one image of their union costs less than two images (an image
-    costs ``image_cost_px`` plus its pixels); greedy, best saving first."""
+    costs ``image_cost_px`` plus its pixels); greedy, best saving first. More than
+    :data:`MERGE_RECTS_MAX` are first gathered by grid cell (:func:`_grid_rects`)."""
     r = np.array(rects, dtype=np.int64).reshape(-1, 4)
+    if len(r) > MERGE_RECTS_MAX:
+        r = _grid_rects(r, MERGE_RECTS_MAX)
     while len(r) > 1:
         x0, y0 = np.minimum.outer(r[:, 0], r[:, 0]), np.minimum.outer(r[:, 1], r[:, 1])
         x1, y1 = np.maximum.outer(r[:, 2], r[:, 2]), np.maximum.outer(r[:, 3], r[:, 3])
@@ -284,6 +350,15 @@ def _nice_length_m(max_m: float) -> float:
 
 
 FRAME_MARGIN = 0.15  # margin around the curve in the top view, as a fraction of its extent
+TRAIL_SEGMENTS_MAX = 8192
+"""Most trail segments drawn per view and frame (:meth:`FrameRenderer._draw_trails`): more
+agents than this over the trail's length, and a segment spans several frames."""
+RING_VERTICES = 48
+"""Vertices of the ring round an agent..."""
+RING_VERTICES_MIN = 8
+"""...at least, for rings only a few pixels across: about one vertex per ``RING_STEP_PX``
+pixels of the largest ring's circumference in the view, between these two."""
+RING_STEP_PX = 1.0
 
 
 class FrameRenderer:
@@ -402,6 +477,16 @@ class FrameRenderer:
         self._caption_y = 0
         self._trail = np.zeros((int(trail_length), n, 3))
         self._trail_count = 0
+        self._pushes = 0
+        """Positions pushed so far: the newest trail point's number is ``_pushes - 1``."""
+        self._trail_stride = max(1, -(-n * (int(trail_length) - 1) // TRAIL_SEGMENTS_MAX))
+        """Pushes per trail segment: 1 (every frame's position) up to TRAIL_SEGMENTS_MAX."""
+        self._trail_pieces: dict[int, dict[int, _TrailPiece]] = {}
+        steps = np.arange(max(int(trail_length), 1))
+        fade = (0.7 * steps / max(int(trail_length) - 1, 1))[:, None, None]
+        # The agent's colour fading to white with age (in frames), per age and agent.
+        self._trail_rgb = (self.colors_rgb[None] * (1.0 - fade)
+                           + 255.0 * fade).astype(np.uint8)
         self.backend: RenderClient = open_render_client(renderer)
         self._font = ImageFont.load_default(size=max(10, round(0.55 * self.caption_h_px)))
         self._label_font = ImageFont.load_default(size=max(9, round(0.45 * self.caption_h_px)))
@@ -479,9 +564,11 @@ class FrameRenderer:
         drawn (merged while that is cheaper, see :func:`_merge_rects`), each as an image of
         its own through a shifted projection (:func:`_sub_projection`: same pixels, depth
         within one step of the 16-bit EGL buffer), and pasted on an empty image. An image costs
-        the back-end a fixed part plus a part per pixel, mostly PyBullet copying pixels about:
-        eight agents take a few small images instead of the whole view. Kept until the scene
-        changes (:attr:`.backend.RenderClient.scene_version`)."""
+        the back-end a fixed part, a part per shape it holds and a part per pixel, mostly
+        PyBullet copying pixels about (:meth:`.backend.RenderClient.image_cost_px`): eight
+        agents take a few small images instead of the whole view, a thousand the whole view
+        once (each image would draw all thousand). Kept until the scene changes
+        (:attr:`.backend.RenderClient.scene_version`)."""
         backend = self.backend
         w, h = camera.width_px, camera.height_px
         if self.ground_z_m is None or not self.tiles:
@@ -491,7 +578,7 @@ class FrameRenderer:
         if kept is not None and kept[0] == backend.scene_version:
             return kept[1], kept[2]
         rects = _body_rects(camera, backend.bounding_spheres())
-        cost_px = backend.IMAGE_COST_PX.get(backend.name, 0)
+        cost_px = backend.image_cost_px()
         if rects is not None:
             rects = _merge_rects(rects, cost_px)
             tiles_px = sum((x1 - x0) * (y1 - y0) for x0, y0, x1, y1 in rects)
@@ -548,21 +635,27 @@ class FrameRenderer:
             lit = np.where(on_line[..., None], GROUND_RGB + fade * (GRID_RGB - GROUND_RGB),
                            GROUND_RGB)
             lit = np.where(hit[..., None], lit, SKY_RGB.astype(np.float32))
+            ground_xy = np.where(hit[..., None], xy, np.nan).reshape(-1, 2)
             self._ground_cache[key] = (plane.astype(np.float32), lo.astype(np.float32),
-                                       lit.astype(np.uint8), (0.78 * lit).astype(np.uint8))
+                                       lit.astype(np.uint8), (0.78 * lit).astype(np.uint8),
+                                       ground_xy)
         return self._ground_cache[key]
 
     def _paint_ground(self, img, rgb, depth, camera: Camera, pos, drop_shadows: bool):
         """Fill ``img`` with ground and sky, then the rendered pixels of whatever is nearer,
         and drop shadows straight below the agents; return the depth buffer with the ground
         plane in it."""
-        plane, lo, lit, dark = self._ground_for(camera)
+        plane, lo, lit, dark, ground_xy = self._ground_for(camera)
         w, h = camera.width_px, camera.height_px
         img[...] = lit
         background = depth >= lo
         body = np.flatnonzero(~background)           # the bodies: few pixels, copy those
         _put(_flat(img), body, rgb[body // w, body % w])
         if drop_shadows and len(pos):
+            # A drop shadow is the disc of radius ring_radius_m on the ground straight below
+            # the agent: the background pixels whose ground point (where the pixel centre's
+            # ray meets the plane) lies in it. Looked for, for all agents at once, in the
+            # rectangle round each disc's image (its outline projected).
             ang = np.linspace(0.0, 2.0 * np.pi, 33)[:-1]
             disc = np.stack([pos[:, 0:1] + self.ring_radius_m[:, None] * np.cos(ang),
                              pos[:, 1:2] + self.ring_radius_m[:, None] * np.sin(ang),
@@ -570,27 +663,74 @@ class FrameRenderer:
             pix, _, _ = camera.project(disc.reshape(-1, 3))
             pix = pix.reshape(len(pos), len(ang), 2)
             finite = np.isfinite(pix).all(axis=(1, 2))
-            # Rasterise each disc in the rectangle round it only (shifting the vertices by
-            # whole pixels shifts PIL's rasterisation exactly): the union of the discs, as
-            # if drawn together, at a fraction of the pixels when the agents are spread out.
-            lo_xy = np.floor(pix.min(axis=1)).astype(np.int64) - 1
-            hi_xy = np.ceil(np.where(finite[:, None], pix.max(axis=1), 0.0)).astype(np.int64) + 2
-            for k in np.flatnonzero(finite):
-                x0, y0 = int(max(lo_xy[k, 0], 0)), int(max(lo_xy[k, 1], 0))
-                x1, y1 = int(min(hi_xy[k, 0], w)), int(min(hi_xy[k, 1], h))
-                if x1 <= x0 or y1 <= y0:
-                    continue
-                mask = Image.new("L", (x1 - x0, y1 - y0), 0)
-                ImageDraw.Draw(mask).polygon(
-                    [(float(x) - x0, float(y) - y0) for x, y in pix[k]], fill=255)
-                rows, cols = np.nonzero(background[y0:y1, x0:x1] & (np.asarray(mask) > 0))
-                img[rows + y0, cols + x0] = dark[rows + y0, cols + x0]
+            pix = np.where(finite[:, None, None], pix, 0.0)
+            x0 = np.clip(np.floor(pix[..., 0].min(axis=1)) - 1, 0, w).astype(np.int64)
+            y0 = np.clip(np.floor(pix[..., 1].min(axis=1)) - 1, 0, h).astype(np.int64)
+            x1 = np.clip(np.ceil(pix[..., 0].max(axis=1)) + 2, 0, w).astype(np.int64)
+            y1 = np.clip(np.ceil(pix[..., 1].max(axis=1)) + 2, 0, h).astype(np.int64)
+            bw = np.where(finite, np.maximum(x1 - x0, 0), 0)
+            bh = np.where(finite, np.maximum(y1 - y0, 0), 0)
+            count = bw * bh
+            agent = np.repeat(np.arange(len(pos)), count)
+            local = np.arange(int(count.sum())) - np.repeat(np.cumsum(count) - count, count)
+            bw_a = bw[agent]
+            flat = (y0[agent] + local // bw_a) * w + x0[agent] + local % bw_a
+            off = ground_xy[flat] - pos[agent, :2]
+            inside = (np.einsum("ij,ij->i", off, off) <= self.ring_radius_m[agent] ** 2)
+            shade = flat[inside & background.reshape(-1)[flat]]
+            _put(_flat(img), shade, _flat(dark)[shade])
         return np.minimum(depth, plane)
 
     def _push_trail(self, pos: np.ndarray) -> None:
         self._trail = np.roll(self._trail, -1, axis=0)
         self._trail[-1] = pos
         self._trail_count = min(self._trail_count + 1, len(self._trail))
+        self._pushes += 1
+
+    def _draw_trails(self, img, camera: Camera, depth) -> None:
+        """Each agent's trail: a polyline through its last positions, in its colour fading to
+        white with age, hidden where ``depth`` (raw buffer, or None) is nearer.
+
+        The trail's points do not move, nor does the camera: each segment's samples are
+        projected once and kept (per camera, by the number of the position it ends at), and
+        a frame only looks up the depth buffer at them. Segments join every
+        :attr:`_trail_stride`-th position (numbered since the first, so a kept segment stays
+        valid as the trail moves on), plus one from the last such to the newest position,
+        sampled anew every frame: at most :data:`TRAIL_SEGMENTS_MAX` segments per view
+        however many agents (1 024 agents with 45-frame trails: a segment per 6 frames)."""
+        m = self._trail_count
+        if m < 2:
+            return
+        n, length = len(self.body_ids), len(self._trail)
+        head = self._pushes - 1
+        oldest, stride = head - m + 1, self._trail_stride
+        first = -(-oldest // stride) * stride
+        ends = list(range(first + stride, head + 1, stride)) if first < head else []
+        last = ends[-1] if ends else (first if first < head else oldest)
+
+        def at(i: int) -> np.ndarray:
+            return self._trail[length - 1 - (head - i)]
+
+        kept = self._trail_pieces.get(id(camera), {})
+        kept = {e: kept[e] for e in ends if e in kept}
+        missing = [e for e in ends if e not in kept]
+        if missing:
+            a = np.concatenate([at(e - stride) for e in missing])
+            b = np.concatenate([at(e) for e in missing])
+            kept.update(zip(missing, _trail_piece(camera, a, b, n)))
+        self._trail_pieces[id(camera)] = kept
+        pieces = [(kept[e], head - e) for e in ends]            # oldest first: newer on top
+        if last < head:
+            pieces.append((_trail_piece(camera, at(last), at(head), n)[0], 0))
+        cat = [np.concatenate(v) for v in zip(*((q.x_px, q.y_px, q.pixel, q.depth_m, q.agent,
+                                                  np.full(len(q.agent), age))
+                                                 for q, age in pieces))]
+        x, y, pixel, depth_m, agent, age = cat
+        if depth is not None:
+            shown = depth_m <= _depth_limit(camera, depth.reshape(-1)[pixel])
+            x, y, agent, age = x[shown], y[shown], agent[shown], age[shown]
+        _splat_px(img, np.column_stack([x, y]), self._trail_rgb[age, agent],
+                  self._brush_px + 1)
 
     def _overlay(self, img, depth, camera, pos, particles_m) -> None:
         brush = self._brush_px
@@ -603,28 +743,26 @@ class FrameRenderer:
                 a, b = a[:-1], b[:-1]
             self._curve_cache[key] = _fixed_line(camera, a, b, brush + 1)
         _draw_fixed_line(img, camera, depth, self._curve_cache[key], CURVE_RGB)
-        # Trails: the agent's colour fading to white with age.
-        m = self._trail_count
-        if m >= 2:
-            trail = self._trail[-m:]
-            a, b = trail[:-1].reshape(-1, 3), trail[1:].reshape(-1, 3)
-            n = len(self.body_ids)
-            age = np.repeat(np.arange(m - 1)[::-1] / max(len(self._trail) - 1, 1), n)
-            fade = 0.7 * age[:, None]
-            col = np.tile(self.colors_rgb, (m - 1, 1)) * (1.0 - fade) + 255.0 * fade
-            _draw_segments(img, camera, depth, a, b, col, brush + 1)
+        self._draw_trails(img, camera, depth)
         # Air particles.
         if particles_m is not None and len(particles_m):
             xy, ok = _visible(camera, depth, np.asarray(particles_m, float))
             _splat(img, xy[ok], PARTICLE_RGB, brush, alpha=0.75)
-        # Rings round the agents: annotations, drawn over everything.
-        k = 48
+        # Rings round the agents: annotations, drawn over everything; as polygons of
+        # RING_VERTICES, fewer when the largest ring is only a few pixels across (1 024
+        # agents in a 1280x480 frame: about a pixel) but never fewer than RING_VERTICES_MIN.
+        _, depth_c, _ = camera.project(pos)
+        front = depth_c > 0
+        r_px = (camera.focal_px * float(np.max(self.ring_radius_m[front] / depth_c[front]))
+                if front.any() else 0.0)
+        k = int(np.clip(np.ceil(2.0 * np.pi * r_px / RING_STEP_PX), RING_VERTICES_MIN,
+                        RING_VERTICES))
         ang = np.linspace(0.0, 2.0 * np.pi, k + 1)
         circle = np.column_stack([np.cos(ang), np.sin(ang), np.zeros(k + 1)])
         ring = pos[:, None, :] + self.ring_radius_m[:, None, None] * circle[None]
         col = np.repeat(self.colors_rgb, k, axis=0)
         _draw_segments(img, camera, None, ring[:, :-1].reshape(-1, 3),
-                       ring[:, 1:].reshape(-1, 3), col, brush + 1)
+                       ring[:, 1:].reshape(-1, 3), col, brush + 1, include_end=False)
 
     def _static_overlay(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """View labels, the divider and the top view's scale bar: drawn once, pasted on every
