@@ -75,7 +75,7 @@ def test_qp_without_active_constraints_equals_least_squares():
                                    atol=1e-8)
 
 
-@pytest.mark.parametrize("solver", ["daqp", "osqp", "piqp", "qpoases", "proxqp"])
+@pytest.mark.parametrize("solver", ["daqp", "batched", "osqp", "piqp", "qpoases", "proxqp"])
 @pytest.mark.parametrize("dims", [2, 3])
 def test_qp_solvers_agree_with_ipopt(solver, dims):
     ipopt = AgentMPC(MPCConfig(solver="ipopt"), dims=dims)
@@ -108,8 +108,9 @@ def test_orca_rows_are_respected():
         assert np.all(np.abs(res.u_plan_mps2) <= 1.0 + 1e-9)
 
 
-def test_infeasible_orca_set_returns_a_command_and_is_counted():
-    mpc = AgentMPC(MPCConfig(), dims=2)
+@pytest.mark.parametrize("solver", ["daqp", "batched"])
+def test_infeasible_orca_set_returns_a_command_and_is_counted(solver):
+    mpc = AgentMPC(MPCConfig(solver=solver), dims=2)
     nrm = np.zeros((N, M, 2))
     off = np.full((N, M), np.nan)
     # v_x >= 0.3 and −v_x >= 0.3 cannot both hold.
@@ -222,13 +223,14 @@ def swarm_problems(rng, n, ticks):
             for _ in range(ticks)]
 
 
+@pytest.mark.parametrize("solver", ["daqp", "batched"])
 @pytest.mark.parametrize("threads", [1, 2])
-def test_swarm_solve_equals_separate_agent_solves(threads):
-    """The mapped solve (serial or on threads) gives each agent exactly what its own AgentMPC
-    gives, tick after tick (so warm starts are carried per agent, not mixed)."""
+def test_swarm_solve_equals_separate_agent_solves(threads, solver):
+    """The mapped (or batched) solve, serial or on threads, gives each agent exactly what its
+    own AgentMPC gives, tick after tick (so warm starts are carried per agent, not mixed)."""
     n = 5
-    swarm = SwarmMPC(MPCConfig(), n, dims=2, threads=threads)
-    agents = [AgentMPC(MPCConfig(), dims=2) for _ in range(n)]
+    swarm = SwarmMPC(MPCConfig(solver=solver), n, dims=2, threads=threads)
+    agents = [AgentMPC(MPCConfig(solver=solver), dims=2) for _ in range(n)]
     for x0, x_ref, nrm, off, u_prev in swarm_problems(np.random.default_rng(11), n, 4):
         res = swarm.solve(x0, x_ref, nrm, off, u_prev)
         for i, agent in enumerate(agents):
@@ -294,3 +296,155 @@ def test_spare_threads_leaves_the_renderer_its_core(monkeypatch):
     assert spare_threads(8, DAQP) == 4
     with pytest.raises(ValueError):
         SwarmMPC(MPCConfig(solver="ipopt"), 2, threads=2)
+
+
+# ---------------------------------------------------------------- the batched solver
+# Today's solver, DAQP through CasADi, stops at its primal tolerance (1e-6 m/s on a row; its
+# solutions violate rows by up to 7.5e-7 m/s on swarm_1024's first 10 s). A row's velocity
+# moves by T_s·u per step, so such a violation moves the planned inputs by up to ~1e-6 / T_s
+# = 2e-5 m/s² (1.6e-5 observed there). The batched solver holds every row to qp.TOL = 1e-9
+# m/s: against DAQP asked for 1e-11 the plans agree to 1e-7 m/s².
+TODAY_TOL_MPS2 = 1e-4
+TIGHT_TOL_MPS2 = 1e-7
+SLACK_TOL_MPS = 1e-5  # slacks: a row's value, DAQP's 1e-6 tolerance with margin
+
+
+def crowd(rng, n, dims, spread_m, speed_mps=0.3):
+    """n agents in a spread_m square (3D: 0.3 m of height), random velocities and
+    references, and the ORCA rows the avoidance method really builds from their geometry:
+    dense spreads make rows bind and ORCA sets infeasible (slack), sparse ones leave agents
+    free."""
+    from bullet_swarm import registry
+    from bullet_swarm.config import AvoidanceConfig
+    p = np.c_[rng.uniform(0, spread_m, (n, 2)), 1.0 + rng.uniform(0, 0.3 * (dims == 3), (n, 1))]
+    v = rng.normal(0, speed_mps, (n, 3)) * [1.0, 1.0, 0.2]
+    v[:n // 10, 0] = 0.7  # a tenth above v_max: the widened velocity bounds
+    rows = registry.AVOIDANCE.get(f"orca{dims}d").rows(p, v, AvoidanceConfig(), 0.1, N, 0.05)
+    goal = rng.normal(0, 0.4, (n, 3))
+    lead = 0.05 * np.arange(1, N + 1)[None, :, None]
+    x_ref = np.concatenate([p[:, None] + lead * goal[:, None],
+                            np.broadcast_to(goal[:, None], (n, N, 3))], axis=2)
+    return np.c_[p, v], x_ref, rows.normals, rows.offsets, rng.normal(0, 0.3, (n, 3))
+
+
+@pytest.fixture(scope="module")
+def crowds():
+    """Batches of 200 agents, 2D and 3D rows, dense to sparse."""
+    rng = np.random.default_rng(21)
+    return [(dims, crowd(rng, 200, dims, spread)) for dims in (2, 3) for spread in (3, 8, 25)]
+
+
+@pytest.fixture
+def tight_daqp():
+    """DAQP through CasADi asked for a primal tolerance of 1e-11 (registered for the test)."""
+    import bullet_swarm as bs
+    from bullet_swarm import registry
+    bs.register_solver("daqp_tight_test", bs.Solver("daqp", options={"daqp": {
+        "primal_tol": 1e-11}}), replace=True)
+    yield "daqp_tight_test"
+    registry.SOLVERS.unregister("daqp_tight_test")
+
+
+def disagreement(a, b) -> float:
+    """Largest difference of two swarm results' planned inputs, m/s²."""
+    return float(np.abs(a.u_plan_mps2 - b.u_plan_mps2).max())
+
+
+def test_batched_solver_gives_todays_commands(crowds):
+    """Same commands, plans and slacks as DAQP (today's solver) to its tolerance, over
+    batches where every case occurs: agents left free by their rows (the box-free optimum,
+    checked against its own closed form), rows that bind, infeasible ORCA sets (slack) and
+    velocities above v_max."""
+    statuses, slacks = [], []
+    for dims, prob in crowds:
+        today = SwarmMPC(MPCConfig(), 200, dims=dims).solve(*prob)
+        new = SwarmMPC(MPCConfig(solver="batched"), 200, dims=dims)
+        got = new.solve(*prob)
+        assert got.success.all() and today.success.all()
+        assert disagreement(got, today) <= TODAY_TOL_MPS2
+        np.testing.assert_allclose(got.slack_max_mps, today.slack_max_mps, atol=SLACK_TOL_MPS)
+        numbers = new.agent.qp_numbers(*prob)
+        z, status = new.batch.solve(*numbers)
+        free = status == 0
+        h_u = new.agent._H[:3 * N, :3 * N]
+        closed = -np.linalg.solve(h_u, numbers[0][free, :3 * N].T).T
+        np.testing.assert_allclose(z[free, :3 * N], closed, rtol=0, atol=1e-12)
+        statuses.append(status)
+        slacks.append(got.slack_max_mps)
+    status, slack = np.concatenate(statuses), np.concatenate(slacks)
+    assert (status == 0).mean() > 0.1 and (status > 5).mean() > 0.3  # both paths exercised
+    assert (slack > SLACK_ACTIVE_MPS).mean() > 0.2 and (slack == 0).mean() > 0.2
+
+
+def test_batched_solver_is_exact_against_a_tight_daqp(crowds, tight_daqp):
+    for dims, prob in crowds:
+        tight = SwarmMPC(MPCConfig(solver=tight_daqp), 200, dims=dims).solve(*prob)
+        got = SwarmMPC(MPCConfig(solver="batched"), 200, dims=dims).solve(*prob)
+        assert disagreement(got, tight) <= TIGHT_TOL_MPS2
+        np.testing.assert_allclose(got.slack_max_mps, tight.slack_max_mps, atol=1e-9)
+
+
+def test_the_comparison_catches_a_planted_disagreement(crowds):
+    """The tolerance is not so loose that a wrong answer passes: rows moved by 2e-4 m/s
+    (a fifth of a millimetre per second) give commands beyond it."""
+    dims, prob = crowds[1]
+    today = SwarmMPC(MPCConfig(), 200, dims=dims).solve(*prob)
+    x0, x_ref, normals, offsets, u_prev = prob
+    planted = SwarmMPC(MPCConfig(solver="batched"), 200, dims=dims).solve(
+        x0, x_ref, normals, offsets + 2e-4, u_prev)
+    assert disagreement(planted, today) > 10 * TODAY_TOL_MPS2
+
+
+def test_batched_results_do_not_depend_on_the_batch_the_order_or_the_threads(crowds):
+    """Each agent's solve reads only its own numbers: bit for bit the same alone, in another
+    order, in halves or on two threads (same code, same inputs)."""
+    dims, prob = crowds[0]
+    mpc = AgentMPC(MPCConfig(solver="batched"), dims=dims)
+    numbers = mpc.qp_numbers(*prob)
+    z, status = mpc.batch.solve(*numbers)
+    order = np.random.default_rng(3).permutation(200)
+    z_perm, _ = mpc.batch.solve(*(a[order] for a in numbers))
+    np.testing.assert_array_equal(z_perm, z[order])
+    z_half, _ = mpc.batch.solve(*(a[100:] for a in numbers))
+    np.testing.assert_array_equal(z_half, z[100:])
+    z_threads, _ = mpc.batched_solver(threads=2).solve(*numbers)
+    np.testing.assert_array_equal(z_threads, z)
+    z_again, status_again = mpc.batch.solve(*numbers)
+    np.testing.assert_array_equal(z_again, z)
+    np.testing.assert_array_equal(status_again, status)
+
+
+def test_a_failed_batched_solve_falls_back_to_daqp_then_brakes(crowds, monkeypatch):
+    """Agents the batched solver gives up on (here: after one step) are solved by DAQP, to
+    today's commands; where DAQP fails too, they brake, and only they."""
+    from bullet_swarm.method import qp
+    dims, prob = crowds[0]
+    today = SwarmMPC(MPCConfig(), 200, dims=dims).solve(*prob)
+    swarm = SwarmMPC(MPCConfig(solver="batched"), 200, dims=dims)
+    monkeypatch.setattr(qp, "MAX_STEPS", 1)
+    _, status = swarm.batch.solve(*swarm.agent.qp_numbers(*prob))
+    gave_up = status < 0
+    assert gave_up.sum() > 20
+    got = swarm.solve(*prob)
+    assert got.success.all()
+    assert disagreement(got, today) <= TODAY_TOL_MPS2
+
+    monkeypatch.setattr(swarm.agent, "evaluate", lambda packed: None)  # DAQP fails too
+    res = swarm.solve(*prob)
+    assert res.success.tolist() == (~gave_up).tolist()
+    np.testing.assert_allclose(res.u_mps2[gave_up], swarm.agent.brake(prob[0][gave_up, 3:]))
+    np.testing.assert_array_equal(res.u_mps2[~gave_up], got.u_mps2[~gave_up])
+
+
+def test_batched_solver_needs_a_strictly_convex_problem(crowds, monkeypatch):
+    """Without the slacks' quadratic weight the QP is not strictly convex: DAQP solves it
+    instead, and says so."""
+    from bullet_swarm.method import mpc
+    monkeypatch.setattr(mpc, "_WARNED", set())  # said once per process
+    dims, prob = crowds[0]
+    config = MPCConfig(solver="batched", slack_l2=0.0)
+    with pytest.warns(RuntimeWarning, match="slacks' quadratic weight"):
+        swarm = SwarmMPC(config, 200, dims=dims)
+    assert swarm.batch is None
+    daqp = SwarmMPC(MPCConfig(slack_l2=0.0), 200, dims=dims)
+    np.testing.assert_array_equal(swarm.solve(*prob).u_mps2, daqp.solve(*prob).u_mps2)

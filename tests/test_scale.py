@@ -35,11 +35,20 @@ def test_pair_metrics_tick_by_tick_equal_all_pairs_at_once(ties):
 
 
 @pytest.fixture(scope="module")
-def swarm_64_runs():
-    """swarm_1024's layout at 64 agents: the coil's loops cross one above another."""
+def swarm_64_results():
+    """swarm_1024's layout at 64 agents (the coil's loops cross one above another), 30 s:
+    2D ORCA, no avoidance, and 2D ORCA with the batched MPC solver."""
     import bullet_swarm as bs
-    return {m: bs.simulate(bs.load("swarm_64", {"avoidance.method": m}), threads=1).summary
+    runs = {m: bs.simulate(bs.load("swarm_64", {"avoidance.method": m}), threads=1)
             for m in ("orca2d", "none")}
+    runs["orca2d_batched"] = bs.simulate(bs.load("swarm_64", {"mpc.solver": "batched"}),
+                                         threads=1)
+    return runs
+
+
+@pytest.fixture(scope="module")
+def swarm_64_runs(swarm_64_results):
+    return {m: r.summary for m, r in swarm_64_results.items()}
 
 
 def test_a_large_swarm_on_crossing_loops_never_stacks_with_2d_orca(swarm_64_runs):
@@ -48,6 +57,21 @@ def test_a_large_swarm_on_crossing_loops_never_stacks_with_2d_orca(swarm_64_runs
     # 2 x agents.radius_m, less the discretisation (ORCA bounds velocities per 50 ms step)
     assert s["min_horizontal_distance_m"] >= 0.2 - 0.002
     assert s["solver_failures"] == 0
+
+
+def test_the_batched_solver_flies_the_swarm_as_daqp_does(swarm_64_results):
+    """Same guarantees, and the same trajectory: the solvers' commands differ by DAQP's
+    tolerance (tests/test_mpc.py), which the closed loop amplifies slowly (positions 7e-6 m
+    apart after 10 s, 3e-5 m after 20 s, measured)."""
+    s = swarm_64_results["orca2d_batched"].summary
+    assert s["vertical_overlap_time_s"] == 0.0 and s["solver_failures"] == 0
+    assert s["min_horizontal_distance_m"] >= 0.2 - 0.002
+    a, b = (swarm_64_results[m].log["positions_m"] for m in ("orca2d", "orca2d_batched"))
+    first_20_s = slice(0, 400)
+    assert np.abs(a[first_20_s] - b[first_20_s]).max() < 1e-3
+    # the comparison can fail: the solvers' runs are not the run without avoidance
+    c = swarm_64_results["none"].log["positions_m"]
+    assert np.abs(a[first_20_s] - c[first_20_s]).max() > 1e-2
 
 
 def test_the_same_swarm_without_avoidance_stacks(swarm_64_runs):

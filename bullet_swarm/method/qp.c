@@ -15,8 +15,8 @@
    Every row is written c'z >= b. The dual method starts from the optimum with the slack
    bounds active (sigma = 0, u = -H_u^-1 g_u: the multipliers of sigma >= 0 are the slack's
    linear weight, > 0) and adds the most violated row until none is violated by more than
-   tol, dropping rows whose multipliers would turn negative. J (J J' = G^-1, J' C_A = [R; 0])
-   and R are updated by Givens rotations. Each agent's solve reads only its own data:
+   tol, dropping rows whose multipliers would turn negative. J (J J' = G^-1, J' C_A = [R; 0];
+   stored column-major) and R (row-major) are updated by Givens rotations. Each agent's solve reads only its own data:
    results do not depend on the batch or on the order. */
 
 #include <math.h>
@@ -93,12 +93,13 @@ static double givens(double a, double b, double *c, double *s) {
     return h;
 }
 
-/* Columns i, j of the (n x n, row-major) J rotated by (c, s). */
+/* Columns i, j of the (n x n, column-major: contiguous columns) J rotated by (c, s). */
 static void rotate_columns(double *J, int64_t n, int64_t i, int64_t j, double c, double s) {
+    double *restrict a = J + i * n, *restrict b = J + j * n;
     for (int64_t r = 0; r < n; r++) {
-        double a = J[r * n + i], b = J[r * n + j];
-        J[r * n + i] = c * a + s * b;
-        J[r * n + j] = -s * a + c * b;
+        double x = a[r], y = b[r];
+        a[r] = c * x + s * y;
+        b[r] = -s * x + c * y;
     }
 }
 
@@ -110,9 +111,9 @@ static int64_t solve_one(const Shape *s, const double *J0, const double *R0, con
                          int64_t max_steps, double *work, int64_t *iwork) {
     int64_t nz = s->nz, nu = s->nu, ns = s->ns, n_rows = s->n_rows;
     double *J = work, *R = J + nz * nz, *d = R + nz * nz, *zd = d + nz, *r = zd + nz;
-    double *u = r + nz, *c = u + nz, *val = c + nz, *v = val + n_rows;
-    int64_t *A = iwork;
-    unsigned char *active = (unsigned char *)(iwork + nz);
+    double *u = r + nz, *c = u + nz, *cv = c + nz, *val = cv + nz, *v = val + n_rows;
+    int64_t *A = iwork, *ci = iwork + nz;
+    unsigned char *active = (unsigned char *)(iwork + 2 * nz);
     /* the start: sigma = 0 (its bounds active), u the box-free optimum */
     for (int64_t i = 0; i < nu; i++) {
         double acc = 0.0;
@@ -140,25 +141,27 @@ static int64_t solve_one(const Shape *s, const double *J0, const double *R0, con
     while (p >= 0) {
         double b = row_normal(s, p, v_lo, v_hi, nrm, low, c);
         double sp = -b;
-        for (int64_t i = 0; i < nz; i++) sp += c[i] * x[i];
+        int64_t nc = 0;  /* the row's nonzeros: ci, cv */
+        for (int64_t i = 0; i < nz; i++)
+            if (c[i] != 0.0) { ci[nc] = i; cv[nc] = c[i]; nc++; sp += c[i] * x[i]; }
         double up = 0.0;  /* the multiplier of row p */
         for (;;) {
             if (++steps > max_steps) return -1;
             /* d = J'c, z = J2 d2 (primal direction), r = R^-1 d1 (the active multipliers') */
-            memset(d, 0, (size_t)nz * sizeof(double));
-            for (int64_t i = 0; i < nz; i++)
-                if (c[i] != 0.0) {
-                    const double *Ji = J + i * nz;
-                    for (int64_t j = 0; j < nz; j++) d[j] += Ji[j] * c[i];
-                }
             double dd = 0.0, d2 = 0.0;
-            for (int64_t j = 0; j < nz; j++) dd += d[j] * d[j];
-            for (int64_t j = q; j < nz; j++) d2 += d[j] * d[j];
-            for (int64_t i = 0; i < nz; i++) {
+            for (int64_t j = 0; j < nz; j++) {
+                const double *Jj = J + j * nz;
                 double acc = 0.0;
-                const double *Ji = J + i * nz;
-                for (int64_t j = q; j < nz; j++) acc += Ji[j] * d[j];
-                zd[i] = acc;
+                for (int64_t e = 0; e < nc; e++) acc += Jj[ci[e]] * cv[e];
+                d[j] = acc;
+                dd += acc * acc;
+                if (j >= q) d2 += acc * acc;
+            }
+            memset(zd, 0, (size_t)nz * sizeof(double));
+            for (int64_t j = q; j < nz; j++) {
+                const double *restrict Jj = J + j * nz;
+                double dj = d[j];
+                for (int64_t i = 0; i < nz; i++) zd[i] += Jj[i] * dj;
             }
             for (int64_t i = q - 1; i >= 0; i--) {
                 double acc = d[i];

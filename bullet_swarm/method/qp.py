@@ -37,7 +37,7 @@ from bullet_swarm.compiled import build_library
 
 TOL = 1e-9  # a row counts as violated below −TOL (m/s or m/s²); CasADi's DAQP: 1e-6
 MAX_STEPS = 2000  # steps (rows added or dropped) per agent before it counts as failed
-_FLAGS = ["-O2", "-fno-math-errno", "-ffp-contract=off"]
+_FLAGS = ["-O3", "-fno-math-errno", "-ffp-contract=off"]
 _library = None
 _failed = False
 
@@ -107,7 +107,7 @@ class BatchQP:
         j0[:n_u, n_slack:] = j_u
         r0 = 1.0 / np.sqrt(np.diag(h)[n_u:])
         j0[n_u + np.arange(n_slack), np.arange(n_slack)] = r0
-        self._J0 = np.ascontiguousarray(j0)
+        self._J0 = np.ascontiguousarray(j0.T)  # qp.c keeps J column-major
         self._R0 = np.ascontiguousarray(r0) if n_slack else np.zeros(1)
         self._Hinv = np.ascontiguousarray(j_u @ j_u.T)
         self.horizon, self.n_slack, self.nz = int(horizon), int(n_slack), nz
@@ -116,8 +116,8 @@ class BatchQP:
         self.n_rows = 4 * n_u + horizon * self.rows + n_slack
         self.threads = max(1, int(threads))
         self._pool = ThreadPoolExecutor(self.threads) if self.threads > 1 else None
-        self._scratch = [(np.empty(2 * nz * nz + 5 * nz + self.n_rows + n_u),
-                          np.empty(nz + self.n_rows // 8 + 1, dtype=np.int64))
+        self._scratch = [(np.empty(2 * nz * nz + 6 * nz + self.n_rows + n_u),
+                          np.empty(2 * nz + self.n_rows // 8 + 1, dtype=np.int64))
                          for _ in range(self.threads)]
         self._lib = _load()
         if self._lib is None:
