@@ -87,9 +87,9 @@ class SenseLayer:
         n = self.n
         if self.comms is not None:
             self.comms.send(tick, t_s, p_est, v_est, coop_now, ~self.faults.silent, p_m)
-            self.comms.deliver(tick)
-            pos, vel, known, age, coop = self.comms.believed(t_s)
-            silent = known & (age > self.response.silence_s)
+            self.comms.deliver(tick, t_s)
+            pos, vel, known, age, coop, quiet = self.comms.believed(t_s)
+            silent = known & (quiet > self.response.silence_s)
             nonresponsive = known & (~coop | silent)
         else:  # every agent knows every other's estimate at once
             pos = np.broadcast_to(p_est, (n, n, 3))

@@ -37,6 +37,7 @@ class Broadcast:
         self.phase = np.arange(n) / n  # each agent's offset in its broadcast period
         self.queue: deque = deque()
         self.stamp_s = np.full((n, n), -np.inf)   # receiver i, sender j: time measured
+        self.heard_s = np.full((n, n), -np.inf)   # receiver i, sender j: time received
         self.p_m = np.zeros((n, n, 3))
         self.v_mps = np.zeros((n, n, 3))
         self.cooperative = np.ones((n, n), dtype=bool)
@@ -66,11 +67,13 @@ class Broadcast:
             self.queue.append((tick + self.delay_ticks, t_s, p_est_m.copy(), v_est_mps.copy(),
                                cooperative.copy(), reach))
 
-    def deliver(self, tick: int) -> None:
-        """The messages due by control tick ``tick`` reach their receivers."""
+    def deliver(self, tick: int, t_s_now: float) -> None:
+        """The messages due by control tick ``tick`` (time ``t_s_now``) reach their
+        receivers."""
         while self.queue and self.queue[0][0] <= tick:
             _, t_s, p, v, coop, reach = self.queue.popleft()
             self.stamp_s[reach] = t_s
+            self.heard_s[reach] = t_s_now
             rows, cols = np.nonzero(reach)
             self.p_m[rows, cols] = p[cols]
             self.v_mps[rows, cols] = v[cols]
@@ -79,12 +82,12 @@ class Broadcast:
 
     def believed(self, t_s: float):
         """What each receiver believes of each sender at ``t_s``: (positions (n, n, 3) m,
-        velocities (n, n, 3) m/s, known (n, n), age (n, n) s, cooperative flag (n, n)).
-        Positions are the latest message extrapolated at constant velocity; ``known`` is
-        False where no message is younger than ``timeout_s`` (age inf where none ever
-        came)."""
+        velocities (n, n, 3) m/s, known (n, n), age (n, n) s, cooperative flag (n, n),
+        quiet (n, n) s). Positions are the latest message extrapolated at constant velocity;
+        ``known`` is False where no message is younger than ``timeout_s`` (age inf where
+        none ever came); ``quiet`` is the time since the latest message arrived."""
         age = t_s - self.stamp_s
         known = age <= self.config.timeout_s
         lead = np.where(known, age, 0.0)
         return (self.p_m + self.v_mps * lead[..., None], self.v_mps, known, age,
-                self.cooperative)
+                self.cooperative, t_s - self.heard_s)
