@@ -92,3 +92,44 @@ def test_the_thousand_agent_scenario_loads_with_no_agent_above_another():
     c = sc.curve.position(np.linspace(0, 2 * np.pi, 6000, endpoint=False), 0.0)
     i, j, _ = pairs_within(c[:, :2], 0.05)
     assert (np.abs(c[i, 2] - c[j, 2]) > 0.3).any()
+
+
+def test_a_thousand_agent_log_is_written_compressed_without_a_second_copy(tmp_path):
+    """trajectory.npz is written array by array, each streamed into its zip entry in chunks
+    of at most 16 MiB (numpy's writer, fed the log's contiguous rows; output/folder.py): the
+    write's own memory is a few chunks, whatever the log's size (57 MiB at most, measured:
+    the chunk's bytes and their deflated copy), not a second copy of the log (218 MiB here;
+    415 MiB for 1024 agents over 2400 ticks), and the entries are deflated."""
+    import tracemalloc
+    import zipfile
+
+    from bullet_swarm.output.folder import save_log
+    from bullet_swarm.sim.log import TrajectoryLog
+    n, ticks = 1024, 1200
+    log = TrajectoryLog(ticks, n)
+    rng = np.random.default_rng(0)
+    walk = np.cumsum(rng.normal(0, 1e-3, (ticks, n, 3)), axis=0)  # a trajectory's digits
+    for k in range(ticks):
+        log.record(t_s=0.05 * k, positions_m=walk[k], neighbours=np.full(n, 7))
+    arrays = log.arrays()
+    size = sum(a.nbytes for a in arrays.values())
+    assert size > 200 * 2 ** 20
+
+    def peak_of(work) -> int:
+        tracemalloc.start()
+        try:
+            work()
+            return tracemalloc.get_traced_memory()[1]
+        finally:
+            tracemalloc.stop()
+
+    path = tmp_path / "trajectory.npz"
+    assert peak_of(lambda: save_log(path, arrays)) < 72 * 2 ** 20  # 4.5 chunks
+    # the measure sees a copy of the log (numpy reports its allocations to tracemalloc)
+    assert peak_of(lambda: {k: v.copy() for k, v in arrays.items()}) > size
+    with zipfile.ZipFile(path) as z:
+        assert all(i.compress_type == zipfile.ZIP_DEFLATED for i in z.infolist())
+    assert path.stat().st_size < 0.5 * size
+    with np.load(path) as back:
+        np.testing.assert_array_equal(back["positions_m"], walk)
+        assert back["curve_distance_m"].shape == (ticks, n)

@@ -1,8 +1,11 @@
-"""The trajectory log of a run: one row per control tick (outputs.py saves it as
-``trajectory.npz``).
+"""The trajectory log of a run: one row per control tick (bullet_swarm/output/folder.py saves
+it as ``trajectory.npz``).
 
 Owns the arrays and their names (SI units in the names). Rows are preallocated for the planned
-number of ticks; an interrupted run keeps the rows it filled.
+number of ticks; an interrupted run keeps the rows it filled. :meth:`TrajectoryLog.arrays`
+gives views of the filled rows, each C-contiguous, so the compressed writer streams them into
+the file in chunks without a second copy of the log (1024 agents over 2400 ticks: a 415 MiB
+log, written with at most ~57 MiB more; tests/test_scale.py).
 """
 
 from __future__ import annotations
