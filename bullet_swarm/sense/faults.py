@@ -2,7 +2,8 @@
 
 Owns the schedule and the per-agent state it gives: not avoiding (``noncooperative``,
 ``freeze``, ``rotor_loss``: its own ORCA rows and right-hand rule dropped), frozen (its
-reference is the point where it froze, at rest), rotor lost (the fleet is told once, at the
+MPC's command replaced by a position hold at the point where it froze: :meth:`hold`),
+rotor lost (the fleet is told once, at the
 fault's time, through ``fail_rotor``), silent (sends no messages). A fault lasts to the
 end of the run; several may hit one drone. A fault starts at the first control tick t with
 t >= time_s − T_s/2 (the tick nearest its time).
@@ -13,6 +14,10 @@ from __future__ import annotations
 import numpy as np
 
 from bullet_swarm.sense.config import NOT_AVOIDING, FaultEvent
+
+#: The frozen drone's position hold: a critically damped second-order loop of this natural
+#: frequency, rad/s (ours): from 0.1 m/s it stops within 0.1/(ω e) = 1.8 cm of the point.
+HOLD_OMEGA_RADPS = 2.0
 
 
 class FaultSchedule:
@@ -44,3 +49,14 @@ class FaultSchedule:
             elif f.kind == "rotor_loss":
                 self.rotor_lost[f.agent] = True
         return started
+
+    def hold(self, u_mps2: np.ndarray, p_m: np.ndarray, v_mps: np.ndarray,
+             u_max_mps2: float) -> np.ndarray:
+        """The commands (n, 3) m/s² with each frozen drone's replaced by its position hold
+        (a drone whose planner froze hovers under its low-level loop): u = −ω²(p − p_f)
+        − 2ωv from its own estimate (p, v), clipped to ±``u_max_mps2`` per axis."""
+        u = u_mps2.copy()
+        f, w = self.frozen, HOLD_OMEGA_RADPS
+        u[f] = np.clip(-w * w * (p_m[f] - self.freeze_point_m[f]) - 2 * w * v_mps[f],
+                       -u_max_mps2, u_max_mps2)
+        return u

@@ -228,14 +228,12 @@ def simulate(sc: Scenario, *, progress: bool = True,
                     x_ref = np.concatenate(
                         [ref.positions_m[:, 1:] + bias[:, None, :] * lead,
                          ref.velocities_mps[:, 1:] + bias[:, None, :]], axis=2)  # (n, N, 6)
-                    if seen is not None and seen.faults.frozen.any():
-                        frozen = seen.faults.frozen  # hover where it froze, at rest
-                        x_ref[frozen, :, :3] = seen.faults.freeze_point_m[frozen, None, :]
-                        x_ref[frozen, :, 3:] = 0.0
                     c2 = clock()
                     res = controllers.solve(np.concatenate([pc, vc], axis=1), x_ref,
                                             rows.normals, rows.offsets, u_prev)
                     u = res.u_mps2
+                    if seen is not None and seen.faults.frozen.any():
+                        u = seen.faults.hold(u, pc, vc, sc.mpc.u_max_mps2)
                     c3 = clock()
                     fleet.step(u, dt)
                     u_prev = u
