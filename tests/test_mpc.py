@@ -395,9 +395,12 @@ def test_the_comparison_catches_a_planted_disagreement(crowds):
     assert disagreement(planted, today) > 10 * TODAY_TOL_MPS2
 
 
-def test_batched_results_do_not_depend_on_the_batch_the_order_or_the_threads(crowds):
+def test_batched_results_do_not_depend_on_the_batch_the_order_or_the_threads(crowds,
+                                                                             monkeypatch):
     """Each agent's solve reads only its own numbers: bit for bit the same alone, in another
     order, in halves or on two threads (same code, same inputs)."""
+    from bullet_swarm.method import qp
+    monkeypatch.setattr(qp, "MIN_PER_THREAD", 10)  # 200 agents split over the threads
     dims, prob = crowds[0]
     mpc = AgentMPC(MPCConfig(solver="batched"), dims=dims)
     numbers = mpc.qp_numbers(*prob)

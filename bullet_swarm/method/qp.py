@@ -37,6 +37,9 @@ from bullet_swarm.compiled import build_library
 
 TOL = 1e-9  # a row counts as violated below −TOL (m/s or m/s²); CasADi's DAQP: 1e-6
 MAX_STEPS = 2000  # steps (rows added or dropped) per agent before it counts as failed
+#: Agents per thread below which a batch is not split: waking a thread costs 0.1-2 ms on the
+#: shared 2-core machine (swarm_64 on 2 threads: 1.9 ms per solve against 0.2 on one).
+MIN_PER_THREAD = 256
 _FLAGS = ["-O3", "-fno-math-errno", "-ffp-contract=off"]
 _library = None
 _failed = False
@@ -145,13 +148,13 @@ class BatchQP:
                 _ptr(self._J0), _ptr(self._R0), _ptr(self._Hinv), _ptr(g), _ptr(v_lo),
                 _ptr(v_hi), _ptr(normals), _ptr(lower), _ptr(z), _ptr(status), TOL, MAX_STEPS)
         call = self._lib.qp_solve_batch
-        if self._pool is None or b < 2 * self.threads:
-            work, iwork = self._scratch[0]
-            call(0, b, *args, _ptr(work), _ptr(iwork))
-        else:
-            edges = np.linspace(0, b, self.threads + 1).astype(int)
-            jobs = [self._pool.submit(call, int(lo), int(hi), *args, _ptr(w), _ptr(iw))
-                    for lo, hi, (w, iw) in zip(edges[:-1], edges[1:], self._scratch)]
-            for job in jobs:
-                job.result()
+        chunks = min(self.threads, max(1, b // MIN_PER_THREAD))
+        edges = np.linspace(0, b, chunks + 1).astype(int)
+        # the other chunks on the pool's threads, the first one here (no hand-off to wait for)
+        jobs = [self._pool.submit(call, int(lo), int(hi), *args, _ptr(w), _ptr(iw))
+                for lo, hi, (w, iw) in zip(edges[1:-1], edges[2:], self._scratch[1:])]
+        work, iwork = self._scratch[0]
+        call(0, int(edges[1]), *args, _ptr(work), _ptr(iwork))
+        for job in jobs:
+            job.result()
         return z, status
