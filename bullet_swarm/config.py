@@ -259,6 +259,12 @@ MAX_WEIGHT = 1e6
 MAX_AGENTS = 4096
 
 
+def _airframe_names() -> tuple:
+    """The airframes ``agents.airframe`` accepts (read when checked: params.py is loaded then)."""
+    from bullet_swarm.models.quadrotor.params import airframe_names
+    return airframe_names()
+
+
 @dataclasses.dataclass(frozen=True)
 class AgentsConfig(Section):
     """``[agents]``: how many, their ORCA radius and where they start."""
@@ -279,10 +285,19 @@ class AgentsConfig(Section):
                                         choices=(1, -1))
     jitter_m: float = option(0.0, "std. dev. of a seeded random perturbation of the starts, m",
                              lo=0.0, hi=1.0)
+    airframe: tuple[str, ...] = option(("crazyflie21",), "airframe of the quadrotor model: "
+                                       "one name for all agents or one per agent "
+                                       "(bullet_swarm/models/quadrotor/params.py AIRFRAMES); "
+                                       "radius_m is a Crazyflie 2.1's ORCA radius, another "
+                                       "airframe's scales with its footprint",
+                                       choices=_airframe_names)
 
     def __post_init__(self) -> None:
         super().__post_init__()
         n = self.count
+        if len(self.airframe) not in (1, n):
+            raise ScenarioError(PYTHON_SOURCE, "airframe", self.airframe,
+                                f"must be one name or one per agent ({n} names)")
         if self.s0 and len(self.s0) != n:
             raise ScenarioError(PYTHON_SOURCE, "s0", self.s0, f"must list one value per agent "
                                 f"({n} values, agents.count)")

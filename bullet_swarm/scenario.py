@@ -108,9 +108,33 @@ class Scenario(Section):
     def footprint_radius_m(self) -> float:
         """Centre to rotor tip of the agents' airframe (the Crazyflie 2.1's, 0.0628 m): two of
         them, side by side, is the horizontal distance below which one drone is partly above
-        the other (the vertical-overlap metric)."""
+        the other (the vertical-overlap metric). With mixed airframes, the largest one's (a
+        conservative threshold for the smaller pairs; per agent: :meth:`footprint_radii_m`)."""
+        return float(self.footprint_radii_m().max())
+
+    def airframes(self) -> tuple:
+        """Each agent's airframe (CrazyflieParams, bullet_swarm/models/quadrotor/params.py),
+        from ``agents.airframe``."""
+        from bullet_swarm.models.quadrotor.params import AIRFRAMES
+        names = self.agents.airframe
+        return tuple(AIRFRAMES[name] for name in (names * self.agents.count if len(names) == 1
+                                                  else names))
+
+    def footprint_radii_m(self) -> np.ndarray:
+        """(n,) centre to rotor tip of each agent's airframe, m."""
+        return np.array([a.footprint_radius_m for a in self.airframes()])
+
+    @property
+    def agent_radii_m(self) -> float | np.ndarray:
+        """The agents' ORCA radii, as ``AvoidanceMethod.rows`` takes them: ``agents.radius_m``
+        (one number) when every agent flies the same airframe, else an (n,) array in which
+        each airframe's radius is ``radius_m`` scaled by its footprint over the Crazyflie
+        2.1's (its wake is as much wider; a pair's radius is r_i + r_j)."""
         from bullet_swarm.models.quadrotor.params import CrazyflieParams
-        return CrazyflieParams().footprint_radius_m
+        a = self.agents
+        if len(set(a.airframe)) == 1 and a.airframe[0] == CrazyflieParams().name:
+            return a.radius_m
+        return a.radius_m * self.footprint_radii_m() / CrazyflieParams().footprint_radius_m
 
     # ----- changes -----
     def with_overrides(self, changes: Mapping | None = None, *, origin: str = "API",
@@ -156,7 +180,10 @@ def _check_consistency(sc: Scenario) -> None:
     _check_ground(sc)
     check_sensing(sc)
     pos = sc.start_positions()
-    if a.count > 1:
+    radii = sc.agent_radii_m
+    if a.count > 1 and not np.isscalar(radii):
+        _check_mixed_starts(pos, radii, a)
+    elif a.count > 1:
         nearest = nearest_within(pos[:, :2], 1, np.inf)[:, 0]  # k-d tree: fine for 4096
         gaps = np.linalg.norm(pos[:, :2] - pos[nearest, :2], axis=-1)
         i = int(np.argmin(gaps))
@@ -184,6 +211,27 @@ def _check_consistency(sc: Scenario) -> None:
                                 f"(physics_hz x mpc.T_s = {round(ratio)}) must be a multiple of "
                                 f"the particle update window (downwash.update_period_steps = "
                                 f"{window})")
+
+
+def _check_mixed_starts(pos: np.ndarray, radii: np.ndarray, a: AgentsConfig) -> None:
+    """Starts at least r_i + r_j apart horizontally, for per-agent ORCA radii (mixed
+    airframes): every pair within twice the largest radius (k-d tree), the closest first."""
+    from scipy.spatial import cKDTree
+    pairs = cKDTree(pos[:, :2]).query_pairs(2.0 * float(radii.max()), output_type="ndarray")
+    if len(pairs) == 0:
+        return
+    gaps = np.linalg.norm(pos[pairs[:, 0], :2] - pos[pairs[:, 1], :2], axis=-1)
+    short = gaps - radii[pairs[:, 0]] - radii[pairs[:, 1]]
+    k = int(np.argmin(short))
+    if short[k] < 0.0:
+        i, j = sorted(int(v) for v in pairs[k])
+        key = "agents.positions_m" if a.positions_m else "agents.s0"
+        raise ScenarioError(
+            PYTHON_SOURCE, key, a.positions_m or a.s0 or f"evenly spaced + {a.s_offset_rad} rad",
+            f"agents {i} and {j} start {gaps[k]:.3f} m apart horizontally; with their "
+            f"airframes' ORCA radii ({radii[i]:.3f} and {radii[j]:.3f} m) starts must be at "
+            f"least {radii[i] + radii[j]:.3f} m apart horizontally (no agent may start above "
+            "another)")
 
 
 def _check_ground(sc: Scenario) -> None:

@@ -21,10 +21,11 @@ def point_mass(world, scenario, colors: np.ndarray):
 
 
 def quadrotor(world, scenario, colors: np.ndarray):
-    """Rigid-body Crazyflie 2.1 quadrotors flown by the geometric attitude controller."""
+    """Rigid-body quadrotors (each agent's airframe, ``agents.airframe``: the Crazyflie 2.1 by
+    default) flown by the geometric attitude controller."""
     from bullet_swarm.models.quadrotor.fleet import QuadrotorFleet
     from bullet_swarm.physics.wind import wind_of
-    return QuadrotorFleet(world, scenario.start_positions(), colors,
+    return QuadrotorFleet(world, scenario.start_positions(), colors, scenario.airframes(),
                           air=wind_of(scenario.wind, scenario.seed, world.physics_hz))
 
 

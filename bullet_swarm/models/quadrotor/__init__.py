@@ -1,15 +1,33 @@
-"""Rigid-body quadrotor model: Crazyflie 2.1 constants, rotors, inner loop and the fleet.
+"""Rigid-body quadrotor model: the airframes' constants, rotors, inner loop and the fleet.
 
-``params`` holds the drone's constants (matched by ``assets/crazyflie21.urdf``), ``rotors`` the
+``params`` holds the airframes' constants (each matched by its URDF in assets/), ``rotors`` the
 rotor and motor model, ``control`` the acceleration-to-rotor-speed inner loop, ``kernel`` the
 same inner loop and motor lag compiled into CasADi functions for the physics step (``control``
 and ``rotors`` stay its numpy reference), and ``fleet`` the PyBullet bodies and the physics-step
 loop behind the same interface as the point-mass model.
+
+The names below are loaded on first access: a scenario reads the airframes' figures (params)
+without importing PyBullet or CasADi.
 """
 
-from bullet_swarm.models.quadrotor.control import ControllerGains, GeometricController, Mixer
-from bullet_swarm.models.quadrotor.fleet import QuadrotorFleet
-from bullet_swarm.models.quadrotor.params import URDF_PATH, CrazyflieParams
+from __future__ import annotations
+
+import importlib
 
 __all__ = ["ControllerGains", "CrazyflieParams", "GeometricController", "Mixer",
            "QuadrotorFleet", "URDF_PATH"]
+
+#: Names loaded on first access, and their modules.
+_LAZY = {"ControllerGains": "control", "GeometricController": "control", "Mixer": "control",
+         "QuadrotorFleet": "fleet", "CrazyflieParams": "params", "URDF_PATH": "params"}
+
+
+def __getattr__(name: str):
+    module = _LAZY.get(name)
+    if module is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    return getattr(importlib.import_module(f"{__name__}.{module}"), name)
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_LAZY))

@@ -41,7 +41,7 @@ PyBullet specifics handled here:
 from __future__ import annotations
 
 from itertools import chain
-from typing import Optional
+from typing import Optional, Sequence
 
 import numpy as np
 import pybullet as p
@@ -50,8 +50,9 @@ from scipy.spatial import cKDTree
 from bullet_swarm.models.base import Capabilities, ForceSource, LogFields, StepState, Wrench
 from bullet_swarm.models.quadrotor.control import (ControllerGains, GeometricController,
                                                   quat_to_rotmat)
-from bullet_swarm.models.quadrotor.kernel import STATE_SIZE, CompiledStep, reference_step
-from bullet_swarm.models.quadrotor.params import URDF_PATH, CrazyflieParams
+from bullet_swarm.models.quadrotor.kernel import (STATE_SIZE, CompiledStep, GroupedStep,
+                                                  reference_step)
+from bullet_swarm.models.quadrotor.params import CrazyflieParams
 from bullet_swarm.models.quadrotor.rotors import (MotorLag, body_torques_Nm, rotor_thrusts_N,
                                                   yaw_reaction_torque_Nm)
 from bullet_swarm.physics.wind import Wind, WindDrag
@@ -99,8 +100,9 @@ class QuadrotorFleet:
         with the rotors already at hover speed (as if they had been hovering).
     colors : (n, 4) array
         RGBA per drone, values in [0, 1].
-    params : CrazyflieParams
-        The airframe (kept as ``airframe``).
+    params : CrazyflieParams, or a sequence of n
+        The airframe of every drone, or of each (kept as ``airframes``): a fleet of mixed
+        airframes flies each kind with its own constants (URDF, inner loop, rotors, drag).
     gains : ControllerGains
     air : Wind or None
         The moving air it flies in (bullet_swarm/physics/wind.py): its drag is added as the
@@ -114,12 +116,15 @@ class QuadrotorFleet:
     ----------
     capabilities : Capabilities
         Attitude, rotors and force sources.
+    airframes : tuple of CrazyflieParams
+        Each drone's constants (rotor positions, propeller radius, mass, ...).
     airframe : CrazyflieParams
-        The drones' constants (rotor positions, propeller radius, mass, ...).
+        The constants of every drone (a property: ValueError in a mixed fleet).
     air : Wind or None
         The moving air (None: still air).
     controller : GeometricController
-        The inner loop (its gains, mixer and derived matrices).
+        The inner loop (its gains, mixer and derived matrices): the first drone's airframe's
+        (in a mixed fleet each kind has its own, in the compiled step).
     n : int
     body_ids : list of int
         PyBullet body uid of each drone.
@@ -133,7 +138,7 @@ class QuadrotorFleet:
                                 rotor_faults=True)
 
     def __init__(self, world: World, positions_m: np.ndarray, colors: np.ndarray,
-                 params: CrazyflieParams = CrazyflieParams(),
+                 params: CrazyflieParams | Sequence[CrazyflieParams] = CrazyflieParams(),
                  gains: ControllerGains = ControllerGains(), *,
                  per_rotor_reference: bool = False, air: Optional[Wind] = None) -> None:
         positions_m = np.asarray(positions_m, dtype=float)
@@ -144,7 +149,13 @@ class QuadrotorFleet:
         if colors.shape != (n, 4):
             raise ValueError(f"colors must have shape ({n}, 4), got {colors.shape}")
         self.world = world
-        self.airframe = params
+        airframes = ((params,) * n if isinstance(params, CrazyflieParams) else tuple(params))
+        if len(airframes) != n or not all(isinstance(a, CrazyflieParams) for a in airframes):
+            raise ValueError(f"params must be one CrazyflieParams or {n}, one per drone")
+        self.airframes = airframes
+        kinds = list(dict.fromkeys(airframes))             # in order of first appearance
+        self._uniform = len(kinds) == 1
+        params = airframes[0] if n else params
         self.controller = GeometricController(params, gains)
         self._cid = world.client
         self.dt_s = 1.0 / world.physics_hz
@@ -153,8 +164,8 @@ class QuadrotorFleet:
         flags = (p.URDF_USE_INERTIA_FROM_FILE | p.URDF_USE_IMPLICIT_CYLINDER
                  | p.URDF_ENABLE_CACHED_GRAPHICS_SHAPES)
         self.body_ids: list[int] = []
-        for pos, rgba in zip(positions_m, colors):
-            bid = p.loadURDF(str(URDF_PATH), pos.tolist(), [0, 0, 0, 1], flags=flags,
+        for pos, rgba, frame in zip(positions_m, colors, airframes):
+            bid = p.loadURDF(str(frame.urdf_path), pos.tolist(), [0, 0, 0, 1], flags=flags,
                              physicsClientId=self._cid)
             p.changeDynamics(bid, -1, linearDamping=0.0, angularDamping=0.0,
                              activationState=p.ACTIVATION_STATE_DISABLE_SLEEPING,
@@ -168,13 +179,24 @@ class QuadrotorFleet:
         self._ground_id = world.ground_id
         self._ground_pairs_on = True                   # PyBullet's default
         self._gate_ground(positions_m[:, 2])
-        hover = np.full((n, 4), params.hover_rpm)
+        if self._uniform:
+            hover = np.full((n, 4), params.hover_rpm)
+        else:
+            hover = np.repeat([[a.hover_rpm] for a in airframes], 4, axis=1)
+            if per_rotor_reference:
+                raise ValueError("per_rotor_reference flies one airframe only")
         if per_rotor_reference:
             self._motors: Optional[MotorLag] = MotorLag(hover, self.dt_s, params)
             self._kernel: Optional[CompiledStep] = None
-        else:
+        elif self._uniform:
             self._motors = None
             self._kernel = CompiledStep(self.controller, n, self.dt_s, hover)
+        else:
+            self._motors = None
+            groups = [[i for i, a in enumerate(airframes) if a == kind] for kind in kinds]
+            self._kernel = GroupedStep([GeometricController(kind, gains) for kind in kinds],
+                                       groups, self.dt_s, hover)
+            self._thrust_coeff = np.array([[a.thrust_coeff_N_per_rpm2] for a in airframes])
         self.yaw_sp_rad = np.zeros(n)
         self._sources: list[ForceSource] = []
         self.step_index = 0
@@ -182,8 +204,21 @@ class QuadrotorFleet:
         self._rotor_alive: Optional[np.ndarray] = None  # (n, 4) 1.0/0.0 once a rotor fails
         self.air = air
         if air is not None:                 # the first source: the drag of the moving air
-            self.add_force_source(WindDrag(air, np.full(n, params.drag_coeff_xy),
-                                           np.full(n, params.drag_coeff_z)))
+            self.add_force_source(WindDrag(air, [a.drag_coeff_xy for a in airframes],
+                                           [a.drag_coeff_z for a in airframes]))
+
+    @property
+    def airframe(self) -> CrazyflieParams:
+        """The airframe of every drone; ValueError in a fleet of mixed airframes (see
+        ``airframes``)."""
+        if not self._uniform:
+            raise ValueError("this fleet mixes airframes: read airframes[i], one per drone")
+        return self.airframes[0]
+
+    @property
+    def mixed(self) -> bool:
+        """True when the drones do not all have the same airframe."""
+        return not self._uniform
 
     # ----- the ground -----
     def _gate_ground(self, z_m: np.ndarray) -> None:
@@ -252,7 +287,11 @@ class QuadrotorFleet:
     def rotor_thrusts_N(self) -> np.ndarray:
         """Thrust of each rotor during the last physics step, (n, 4), newtons (0 for a
         failed rotor)."""
-        thrust = rotor_thrusts_N(self._rpm, self.airframe)
+        if self._uniform:
+            thrust = rotor_thrusts_N(self._rpm, self.airframe)
+        else:
+            rpm = self._rpm
+            thrust = self._thrust_coeff * rpm * rpm
         return thrust if self._rotor_alive is None else thrust * self._rotor_alive
 
     # ----- faults -----
@@ -441,7 +480,7 @@ class QuadrotorFleet:
         integration, so one step old, and empty before the first step).
         """
         pos = self.state()[0] if positions_m is None else np.asarray(positions_m, float)
-        reach = _BROADPHASE_FACTOR * self.airframe.footprint_radius_m
+        reach = _BROADPHASE_FACTOR * max(a.footprint_radius_m for a in self.airframes)
         pairs = []
         for i, j in close_pairs(pos, reach).tolist():
             points = p.getClosestPoints(self.body_ids[i], self.body_ids[j], 0.0,

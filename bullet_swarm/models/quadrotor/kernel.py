@@ -265,3 +265,64 @@ class CompiledStep:
         plus ``external`` turned into the body frames of the attitudes in ``state`` (which the
         caller may have overwritten since, with the state the bodies have now)."""
         self._evaluate_external()
+
+
+class GroupedStep:
+    """The inner loop of a fleet of mixed airframes: one :class:`CompiledStep` per airframe
+    (its constants baked into its functions), behind the same arrays and calls, which gather
+    each group's rows before its call and scatter its outputs after.
+
+    Parameters
+    ----------
+    controllers : sequence of GeometricController
+        One per group (each with its airframe's params).
+    groups : sequence of (k,) int arrays
+        The drones of each group (together 0..n-1, each once).
+    dt_s, initial_rpm, jit
+        As :class:`CompiledStep` (``initial_rpm`` (n, 4) for the whole fleet).
+    """
+
+    def __init__(self, controllers, groups, dt_s: float, initial_rpm: np.ndarray,
+                 jit: bool = True) -> None:
+        initial_rpm = np.array(initial_rpm, dtype=float)
+        n = len(initial_rpm)
+        self.groups = [np.asarray(g, dtype=np.int64) for g in groups]
+        if sorted(np.concatenate(self.groups).tolist()) != list(range(n)):
+            raise ValueError("the groups must hold every drone 0..n-1 once")
+        self._steps = [CompiledStep(c, len(g), dt_s, initial_rpm[g], jit)
+                       for c, g in zip(controllers, self.groups)]
+        self.state = np.zeros((n, STATE_SIZE))
+        self.setpoint = np.zeros((n, SETPOINT_SIZE))
+        self.rpm = initial_rpm.reshape(n, 4)
+        self.force_N = np.zeros((n, 3))
+        self.torque_Nm = np.zeros((n, 3))
+        self.external = np.zeros((n, 6))
+        self.force_total_N = np.zeros((n, 3))
+        self.torque_total_Nm = np.zeros((n, 3))
+
+    def hold(self, accel_cmd_mps2: np.ndarray, yaw_sp_rad: np.ndarray) -> None:
+        """:meth:`CompiledStep.hold`, group by group."""
+        for g, step in zip(self.groups, self._steps):
+            step.hold(accel_cmd_mps2[g], yaw_sp_rad[g])
+            self.setpoint[g] = step.setpoint
+
+    def __call__(self) -> None:
+        """:meth:`CompiledStep.__call__`, group by group (``rpm`` may have been changed)."""
+        for g, step in zip(self.groups, self._steps):
+            step.state[...] = self.state[g]
+            step.rpm[...] = self.rpm[g]
+            step()
+            self.rpm[g] = step.rpm
+            self.force_N[g] = step.force_N
+            self.torque_Nm[g] = step.torque_Nm
+
+    def add_external(self) -> None:
+        """:meth:`CompiledStep.add_external`, group by group (from this object's arrays)."""
+        for g, step in zip(self.groups, self._steps):
+            step.state[...] = self.state[g]
+            step.force_N[...] = self.force_N[g]
+            step.torque_Nm[...] = self.torque_Nm[g]
+            step.external[...] = self.external[g]
+            step.add_external()
+            self.force_total_N[g] = step.force_total_N
+            self.torque_total_Nm[g] = step.torque_total_Nm

@@ -1,8 +1,12 @@
-"""The Crazyflie 2.1 constants: the one place for the drone's physical figures.
+"""The airframes' constants: the one place for the drones' physical figures.
 
-``assets/crazyflie21.urdf`` repeats the mass, inertia and geometry for PyBullet;
-``tests/test_quadrotor.py`` loads the URDF and checks it against this dataclass, so the two
-cannot drift apart silently.
+:class:`CrazyflieParams` holds a quadrotor's figures; its defaults are the Crazyflie 2.1's.
+:data:`AIRFRAMES` names the airframes a scenario may fly (``agents.airframe``): the Crazyflie 2.1
+and ``quad250``, a 250 g quadrotor (:data:`QUAD250`, its derivation there).
+
+Each airframe's URDF (``assets/crazyflie21.urdf``, ``assets/quad250.urdf``) repeats its mass,
+inertia and geometry for PyBullet; ``tests/test_quadrotor.py`` and ``tests/test_airframes.py``
+load them and check them against these dataclasses, so the two cannot drift apart silently.
 
 Body frame: x forward, y left, z up, origin at the centre of mass. X layout; rotor order as the
 Crazyflie's M1..M4: 0 front-right, 1 back-right, 2 back-left, 3 front-left.
@@ -18,13 +22,20 @@ import numpy as np
 from bullet_swarm.constants import GRAVITY_MPS2
 from bullet_swarm.resources import asset
 
-#: The asset whose numbers must match :class:`CrazyflieParams` (checked by the tests).
+#: The asset whose numbers must match the default :class:`CrazyflieParams` (checked by the
+#: tests); every airframe names its own (``urdf``).
 URDF_PATH = asset("crazyflie21.urdf")
 
 
 @dataclass(frozen=True)
 class CrazyflieParams:
-    """Physical constants of a Crazyflie 2.1-class quadrotor (SI units, rotor speeds in rpm)."""
+    """Physical constants of a quadrotor (SI units, rotor speeds in rpm); the defaults are the
+    Crazyflie 2.1's."""
+
+    name: str = "crazyflie21"
+    """The airframe's name (``agents.airframe``)."""
+    urdf: str = "crazyflie21.urdf"
+    """Its URDF in assets/, whose figures match these."""
 
     # --- rigid body (docs/method.md §5.2; the same figures as gym-pybullet-drones' cf2x.urdf) ---
     mass_kg: float = 0.027
@@ -123,6 +134,18 @@ class CrazyflieParams:
         return self.arm_m + self.prop_radius_m
 
     @property
+    def bounding_radius_m(self) -> float:
+        """Radius of a sphere about the centre of mass that holds the whole body: the rotor
+        tips (footprint) and twice the rotor height below and above (the body box of the
+        URDFs reaches less far), for the particles' cull."""
+        return math.hypot(self.footprint_radius_m, 2.0 * self.rotor_height_m)
+
+    @property
+    def urdf_path(self):
+        """The URDF's path (the packaged assets)."""
+        return asset(self.urdf)
+
+    @property
     def inertia_matrix_kgm2(self) -> np.ndarray:
         return np.diag(self.inertia_kgm2)
 
@@ -136,3 +159,41 @@ class CrazyflieParams:
     @property
     def spin_dirs_array(self) -> np.ndarray:
         return np.asarray(self.spin_dirs, dtype=float)
+
+
+#: The 250 g-class quadrotor ``quad250``: the Crazyflie 2.1 scaled geometrically, by
+#: λ = (0.25 kg / 0.027 kg)^(1/3) = 2.100 in length, to a 250 g take-off mass (ours; no single
+#: product's figures: 250 g is the class of DJI's Mini and of small 3-4 inch "cinewhoop"
+#: frames, diagonal 150-215 mm, 3-4.7 inch propellers). Laws used, rounded to 3 figures:
+#:
+#: * lengths ×λ: arm 0.0834 m (diagonal 167 mm), propeller radius 0.0485 m (3.8 inch),
+#:   rotor plane 0.0231 m above the centre of mass;
+#: * mass ×λ³ (0.25 kg) and inertia ×λ⁵ (mass × length²): 5.72e-4, 5.72e-4, 8.86e-4 kg·m²;
+#: * rotors: geometrically similar propellers have the same thrust and torque coefficients,
+#:   T = C_T·ρ·n²·D⁴ and Q = C_Q·ρ·n²·D⁵ (dimensional analysis, e.g. Leishman, "Principles of
+#:   Helicopter Aerodynamics", 2nd ed. 2006, §2.4), so k_f ×λ⁴ = 6.14e-9 N/rpm² and
+#:   k_m ×λ⁵ = 3.24e-10 N·m/rpm²; hover at 9 990 rpm (×λ^-½, Froude scaling);
+#: * the same thrust-to-weight ratio, 2.25 (5.52 N at full thrust);
+#: * motor time constants ×λ^½ (Froude time scaling, like the attitude dynamics it keeps
+#:   similar): 18.1 ms up, 36.2 ms down; brushless motors of this class spin up in
+#:   20-40 ms, and the attitude loop stays stable (ω_n = 20 < 2ζ/τ = 44 rad/s, control.py);
+#: * rotor drag ×λ³: the H-force of a rotor is C_H·ρ·A·(ΩR)² with C_H ∝ μ = V/(ΩR) at low
+#:   advance ratio (blade-element theory, Leishman §5), i.e. ∝ ρ·R³·Ω·V per rotor: k_xy
+#:   8.50e-6, k_z 9.55e-6 N/(m/s)/(rad/s).
+#:
+#: Its wake follows from its thrust alone: the particles carry each rotor's thrust as
+#: momentum flux, from its own disc (downwash/particles.py), 9.3 times the Crazyflie's.
+QUAD250 = CrazyflieParams(
+    name="quad250", urdf="quad250.urdf", mass_kg=0.25, arm_m=0.0834,
+    inertia_kgm2=(5.72e-4, 5.72e-4, 8.86e-4), prop_radius_m=0.0485,
+    thrust_coeff_N_per_rpm2=6.14e-9, torque_coeff_Nm_per_rpm2=3.24e-10,
+    rotor_height_m=0.0231, motor_tau_up_s=0.0181, motor_tau_down_s=0.0362,
+    drag_coeff_xy=8.50e-6, drag_coeff_z=9.55e-6)
+
+#: The airframes by name (``agents.airframe``).
+AIRFRAMES: dict[str, CrazyflieParams] = {a.name: a for a in (CrazyflieParams(), QUAD250)}
+
+
+def airframe_names() -> tuple[str, ...]:
+    """The names ``agents.airframe`` accepts."""
+    return tuple(AIRFRAMES)

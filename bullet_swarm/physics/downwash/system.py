@@ -122,8 +122,16 @@ class ParticleSystem:
         self._uid_to_drone = np.full(max(self._body_ids) + 2, -1, dtype=np.int64)
         self._uid_to_drone[self._body_ids] = np.arange(fleet.n)
         self._body_uid = np.asarray(self._body_ids, dtype=np.int64)
-        self._rotor_body = fleet.airframe.rotor_positions_m        # (4, 3) body frame
-        self._emission = emission_constants(params, fleet.airframe.prop_radius_m)
+        # Each airframe emits from its own rotor positions (4, 3), body frame, with the
+        # constants of its own propeller disc: its wake follows from its thrust alone.
+        frames = fleet.airframes
+        kinds = list(dict.fromkeys(frames))
+        self._kind_rotors = [a.rotor_positions_m for a in kinds]
+        self._kind_emission = [emission_constants(params, a.prop_radius_m) for a in kinds]
+        self._kind_of = np.array([kinds.index(a) for a in frames], dtype=np.int64)
+        # the bounding sphere of the cull and of a ray's restart past its emitter holds the
+        # largest body (the Crazyflie's is within the default)
+        self._cull_radius = max([params.cull_radius_m] + [a.bounding_radius_m for a in kinds])
         self._credit = 0.0
         # The moving air (bullet_swarm/physics/wind.py), or None: still air. See _start_window.
         self._air = fleet.air
@@ -218,7 +226,7 @@ class ParticleSystem:
         # D(t) − D(t_start)). The rays go back to the world frame, and an absorbed particle
         # moves at its jet velocity plus W: the impulse m·(u·d + W − v_point) is the still-air
         # formula with the drone's velocity taken relative to the air.
-        centres, radius, air = pos, params.cull_radius_m, self._air
+        centres, radius, air = pos, self._cull_radius, self._air
         if air is not None:
             drift = air.displacement_m(np.array([t_start, t_end]))
             centres = pos - drift[0]
@@ -297,12 +305,26 @@ class ParticleSystem:
         drone, rotor = np.nonzero(thrust > 0.0)
         if len(drone) == 0:
             return
-        rot = quat_to_rotmat(quats)[drone]
-        hubs = pos[drone] + (rot @ self._rotor_body[rotor][:, :, None])[:, :, 0]
-        # random emission times over the period: a continuous stream, not sheets
-        birth = t_start + period_s * self.rng.random(len(drone) * per_rotor)
-        new = emit(hubs, rot, thrust[drone, rotor], drone, thrust.sum(axis=1)[drone],
-                   per_rotor, birth, step_index, self._emission, self.rng, self._kernels)
+        rot_all = quat_to_rotmat(quats)
+        batches = []
+        kinds = (range(len(self._kind_rotors)) if len(self._kind_rotors) > 1 else (None,))
+        for kind in kinds:                   # one emission per airframe (just one: all drones)
+            if kind is not None:
+                mine = self._kind_of[drone] == kind
+                if not mine.any():
+                    continue
+                drone_k, rotor_k = drone[mine], rotor[mine]
+            else:
+                drone_k, rotor_k = drone, rotor
+            k = 0 if kind is None else kind
+            rot = rot_all[drone_k]
+            hubs = pos[drone_k] + (rot @ self._kind_rotors[k][rotor_k][:, :, None])[:, :, 0]
+            # random emission times over the period: a continuous stream, not sheets
+            birth = t_start + period_s * self.rng.random(len(drone_k) * per_rotor)
+            batches.append(emit(hubs, rot, thrust[drone_k, rotor_k], drone_k,
+                                thrust.sum(axis=1)[drone_k], per_rotor, birth, step_index,
+                                self._kind_emission[k], self.rng, self._kernels))
+        new = batches[0] if len(batches) == 1 else np.concatenate(batches, axis=1)
         if self._air is not None:
             to_air_frame(new, self._air.displacement_m(new[BIRTH_T]))
         self.removed["capped"] += self.particles.append(new)
@@ -316,7 +338,7 @@ class ParticleSystem:
         d, n, emitter = self.particles.data, self.fleet.n, rays.emitter
         t_ray = time.process_time()
         uid, hit_pos = hits.cast(rays.start_m, rays.end_m, self._body_uid[emitter],
-                                 pos[emitter].T, self.params.cull_radius_m, self._client,
+                                 pos[emitter].T, self._cull_radius, self._client,
                                  self.params.ray_threads)
         self.profile["ray_s"] += time.process_time() - t_ray
         self.profile["rays"] += len(uid)
