@@ -35,21 +35,22 @@ def _autocorrelation(x: np.ndarray, lags: np.ndarray) -> np.ndarray:
 @pytest.fixture(scope="module")
 def gusts():
     """A long sequence of Dryden gusts at a coarse step (the discretisation is exact for any
-    step): V = 10 m/s, so T_u = L_u/V ≈ 1.2 s and T_w ≈ 0.15 s; 3000 s, ~2500 T_u."""
-    config = WindConfig(enabled=True, mean_mps=(10.0, 0.0, 0.0), turbulence_w20_mps=5.0)
-    wind = Wind(config, seed=3, dt_s=0.02)
-    return wind, wind.velocities_mps(150_000) - np.array(config.mean_mps)
+    step): V = 5 m/s, so T_u = L_u/V ≈ 2.3 s and T_w = 0.3 s; 4000 s, ~1700 T_u."""
+    config = WindConfig(enabled=True, mean_mps=(5.0, 0.0, 0.0), turbulence_w20_mps=5.0)
+    wind = Wind(config, seed=3, dt_s=0.05)
+    return wind, wind.velocities_mps(80_000) - np.array(config.mean_mps)
 
 
 def test_the_gusts_have_the_dryden_variance_and_autocorrelation(gusts):
     """The sampled u, v, w gusts against the Dryden autocorrelations (MIL-F-8785C), computed
-    from σ and L alone: at lags 0, T/2, T and 2T, within 8 % of σ². The v and w gusts do not
+    from σ and L alone: at lags 0, T/2, T and 2T, within 8 % of σ² (the estimate's standard
+    error over 1700 T_u is about 3.5 % of σ² for u, less for v and w). The v and w gusts do not
     fit the u gust's (exponential) law: at the lag T the two differ by a factor of 2."""
     wind, g = gusts
     scales = dryden_scales(5.0, 1.5)
     assert scales.sigma_mps[0] == pytest.approx(0.5 / (0.177 + 0.000823 * 1.5 / 0.3048) ** 0.4)
     for k, (sigma, length) in enumerate(zip(scales.sigma_mps, scales.length_m)):
-        t = length / 10.0
+        t = length / 5.0
         lag_s = np.array([0.0, 0.5 * t, t, 2.0 * t])
         got = _autocorrelation(g[:, k], np.round(lag_s / wind.dt_s).astype(int))
         want = dryden_autocorrelation(lag_s, sigma, t, longitudinal=(k == 0))
@@ -147,19 +148,21 @@ def jet_age_s(depth_m: float, thrust_N: float) -> float:
     return s / u0 if s <= core else (s * s + core * core) / (2 * u0 * core)
 
 
-def _wake_flight(wind_mps: float, compiled: bool = True, seconds: float = 1.0):
+def _wake_flight(wind_mps: float, compiled: bool = True, seconds: float = 1.0,
+                 params: DownwashParams = DW, w20_mps: float = 0.0):
     """The emitter held level in place (pinned, so its jet points straight down whatever the
     drag), hovering at full rotor thrust, with the two sensors pinned below; the particles'
     horizontal offsets from the emitter in slabs 0.5 and 1 m below (its own particles), sampled
     every 0.05 s
     after the wake has formed, and the sensors' impulses."""
     with World(physics_hz=HZ) as w:
-        config = WindConfig(enabled=wind_mps > 0.0, mean_mps=(wind_mps, 0.0, 0.0))
+        config = WindConfig(enabled=wind_mps > 0.0, mean_mps=(wind_mps, 0.0, 0.0),
+                            turbulence_w20_mps=w20_mps)
         air = Wind(config, 0, 1 / HZ) if config.enabled else None
         start = np.vstack([EMITTER, SENSORS])
         fleet = QuadrotorFleet(w, start, agent_colors(3), air=air)
         fleet.add_force_source(Pin(w.client, start, range(3)))
-        system = ParticleSystem(w, fleet, DW, seed=1, compiled=compiled)
+        system = ParticleSystem(w, fleet, params, seed=1, compiled=compiled)
         fleet.add_force_source(system)
         offsets = {0.5: [], 1.0: []}
         zero = np.zeros((3, 3))
@@ -224,3 +227,16 @@ def test_compiled_and_numpy_particles_agree_in_moving_air(wake_flights):
     np.testing.assert_allclose(fast[1]["impulse_Ns"], slow[1]["impulse_Ns"], rtol=1e-9,
                                atol=1e-15)
     np.testing.assert_allclose(fast[4], slow[4], rtol=1e-9, atol=1e-12)
+
+
+def test_in_gusty_wind_the_wake_up_schedule_skips_no_hit():
+    """The particles' wake-up schedule in the air's frame (drones moving at v − W, the floor
+    raised by the gusts' bound, the guard measuring that speed) against a bound so large that
+    every particle is looked at in every window: in a 2 m/s wind with strong gusts (W20 = 4
+    m/s), exactly the same hits and impulses."""
+    scheduled = _wake_flight(2.0, w20_mps=4.0, seconds=0.8)[1]
+    brute = _wake_flight(2.0, w20_mps=4.0, seconds=0.8,
+                         params=DownwashParams(max_drone_speed_mps=1000.0))[1]
+    assert scheduled["hits"].sum() > 20
+    np.testing.assert_array_equal(scheduled["hits"], brute["hits"])
+    np.testing.assert_array_equal(scheduled["impulse_Ns"], brute["impulse_Ns"])
