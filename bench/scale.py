@@ -1,7 +1,8 @@
 """How the cost of a tick grows with the swarm: n = 8, 16, ..., 1024 agents.
 
 Each size flies the swarm_1024 layout (a three-loop coil whose loops cross one above another)
-scaled to keep the density (arc length per agent) constant, for a few simulated seconds, in a
+scaled to keep the density (arc length per agent) constant (widened where that leaves no room
+for starts 0.25 m apart: 128 agents), for a few simulated seconds, in a
 process of its own (so that the peak memory is its own). It prints the milliseconds per control
 tick of each part of the loop: the neighbour search (timed inside the loop), the field
 reference, the ORCA rows (the avoidance phase less the neighbour search: rows and right-hand
@@ -57,8 +58,13 @@ def one(n: int, model: str, seconds: float, solver: str) -> dict:
 
     avoidance.select_neighbours = timed
     scale = max(n * ARC_PER_AGENT_M / 302.1, 0.1)
-    curve = CoilCurve(radius_m=16.0 * scale, radius_swing_m=4.0 * scale)
-    s0 = spread_starts(curve, n, 0.25, candidates=max(20_000, 100 * n))
+    for _ in range(30):  # small coils cross too tightly for n starts 0.25 m apart: widen
+        curve = CoilCurve(radius_m=16.0 * scale, radius_swing_m=4.0 * scale)
+        try:
+            s0 = spread_starts(curve, n, 0.25, candidates=max(20_000, 100 * n))
+            break
+        except ValueError:
+            scale *= 1.1
     table = {"name": f"scale_{n}", "duration_s": seconds, "model": model,
              "curve": {"kind": "coil", "radius_m": curve.radius_m,
                        "radius_swing_m": curve.radius_swing_m},
@@ -80,6 +86,7 @@ def one(n: int, model: str, seconds: float, solver: str) -> dict:
              "log": phase["log"]}
     loop_s = r.wall_time_s - r.summary["setup_time_s"]
     return {"n": n, "ticks": ticks, "setup_s": r.summary["setup_time_s"],
+            "coil_radius_m": curve.radius_m,
             "loop_rtf": (sc.duration_s - sc.mpc.T_s) / loop_s, "ms_per_tick": parts,
             "solver_failures": r.summary["solver_failures"],
             "peak_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0}

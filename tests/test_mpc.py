@@ -376,6 +376,23 @@ def test_batched_solver_gives_todays_commands(crowds):
     assert (slack > SLACK_ACTIVE_MPS).mean() > 0.2 and (slack == 0).mean() > 0.2
 
 
+def test_batched_numbers_equal_the_reference(crowds):
+    """The batched solver's numbers (empty slots left NaN) are qp_numbers' (the CasADi
+    path's)."""
+    empty = []
+    for dims, prob in crowds:
+        mpc = AgentMPC(MPCConfig(solver="batched"), dims=dims)
+        ref, fast = mpc.qp_numbers(*prob), mpc.batched_numbers(*prob)
+        for a, b in zip(fast[:3], ref[:3]):
+            np.testing.assert_array_equal(a, b)
+        used = np.isfinite(prob[3])
+        empty.append(1.0 - used.mean())
+        np.testing.assert_array_equal(fast[4][used], ref[4][used])
+        np.testing.assert_array_equal(fast[3][used], ref[3][used])
+        assert np.isnan(fast[4][~used]).all()
+    assert max(empty) > 0.1  # empty slots occur
+
+
 def test_batched_solver_is_exact_against_a_tight_daqp(crowds, tight_daqp):
     for dims, prob in crowds:
         tight = SwarmMPC(MPCConfig(solver=tight_daqp), 200, dims=dims).solve(*prob)

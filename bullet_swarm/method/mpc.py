@@ -265,8 +265,30 @@ class AgentMPC:
         velocity rows dt·Σu, as changes from the measured velocity, m/s; the ORCA rows'
         normals (b, N, M, d) and lower bounds (b, N, M) (empty slots: zero normal,
         ``INACTIVE_ROW_LOWER``; None without rows)."""
-        n, dt, cfg = self.horizon, self.dt_s, self.config
+        n = self.horizon
         x0, x_ref, u_prev = (np.asarray(a, float) for a in (x0, x_ref, u_prev))
+        b = x0.shape[0]
+        v0 = x0[:, 3:]
+        g = self._linear_term(x0, x_ref, u_prev)
+        v_lo, v_hi = self._velocity_bounds(v0)
+        nrm = low = None
+        if self.n_slack:
+            m, d = self.rows, self.dims
+            normals = np.asarray(normals, float).reshape(b, n, -1, d)[:, :, :m]
+            offsets = np.asarray(offsets, float).reshape(b, n, -1)[:, :, :m]
+            used = np.isfinite(offsets)
+            k_used = offsets.shape[2]
+            nrm = np.zeros((b, n, m, d))
+            nrm[:, :, :k_used] = np.where(used[..., None], normals, 0.0)
+            low = np.full((b, n, m), INACTIVE_ROW_LOWER)
+            low[:, :, :k_used] = np.where(used, self._row_lower(nrm[:, :, :k_used], offsets, v0),
+                                          INACTIVE_ROW_LOWER)
+        return g, v_lo, v_hi, nrm, low
+
+    def _linear_term(self, x0, x_ref, u_prev):
+        """g (b, nz) of the cost: the tracking error of the free response (u = 0) weighted
+        through the prediction, the rate term's u(−1), the slacks' linear weight."""
+        n, dt = self.horizon, self.dt_s
         b = x0.shape[0]
         p0, v0 = x0[:, :3], x0[:, 3:]
         k = np.arange(1, n + 1)[:, None]
@@ -276,26 +298,46 @@ class AgentMPC:
         ev = v_free - x_ref[:, :, 3:].reshape(b, -1)
         g_u = 2 * ((self._qp * ep) @ self._Sp + (self._qv * ev) @ self._Sv)
         g_u[:, :3] -= 2 * self._dr0 * u_prev
-        g = np.concatenate([g_u, np.broadcast_to(self._g_slack, (b, self.n_slack))], axis=1)
-        # |v(k)| <= v_max, widened where a measured |v0| > v_max cannot be brought back within
-        # k steps at full deceleration (so the problem stays feasible: braking satisfies it).
+        return np.concatenate([g_u, np.broadcast_to(self._g_slack, (b, self.n_slack))], axis=1)
+
+    def _velocity_bounds(self, v0):
+        """(v_lo, v_hi) (b, 3N): the bounds of dt·Σu, the velocity change from v0 (b, 3).
+
+        |v(k)| <= v_max, widened where a measured |v0| > v_max cannot be brought back within
+        k steps at full deceleration (so the problem stays feasible: braking satisfies it)."""
+        n, dt, cfg = self.horizon, self.dt_s, self.config
+        k = np.arange(1, n + 1)[:, None]
+        v_free = np.tile(v0, n)
         reach = (k * dt * cfg.u_max_mps2).repeat(3)
         v_hi = np.maximum(cfg.v_max_mps, v_free - reach)
         v_lo = np.minimum(-cfg.v_max_mps, v_free + reach)
+        return v_lo - v_free, v_hi - v_free
+
+    @staticmethod
+    def _row_lower(normals, offsets, v0):
+        """The ORCA rows n·v(k) ≥ o as rows on the velocity change: o − n·v0 (b, N, M)."""
+        d = normals.shape[-1]
+        return offsets - np.einsum("bkmd,bd->bkm", normals, v0[:, :d])
+
+    def batched_numbers(self, x0, x_ref, normals, offsets, u_prev):
+        """:meth:`qp_numbers` for the batched solver, cheaper at scale: the ORCA rows as
+        given, an empty slot's lower bound NaN (a row that never binds), without the zeroed
+        copies. Equal to :meth:`qp_numbers` where the slots are used (tested).
+
+        (The cost's linear term stays the same two small products: as one affine map of
+        [x0, x_ref, u_prev], (1024 × 69) @ (69 × 40), OpenBLAS spreads the product over
+        threads and took 18 ms on the shared 2-core machine, 0.12 ms on one thread.)"""
+        x0, x_ref, u_prev = (np.asarray(a, float) for a in (x0, x_ref, u_prev))
+        b, v0 = x0.shape[0], x0[:, 3:]
+        g = self._linear_term(x0, x_ref, u_prev)
+        v_lo, v_hi = self._velocity_bounds(v0)
         nrm = low = None
         if self.n_slack:
-            m, d = self.rows, self.dims
-            normals = normals.reshape(b, n, -1, d)[:, :, :m]
-            offsets = offsets.reshape(b, n, -1)[:, :, :m]
-            used = np.isfinite(offsets)
-            k_used = offsets.shape[2]
-            nrm = np.zeros((b, n, m, d))
-            nrm[:, :, :k_used] = np.where(used[..., None], normals, 0.0)
-            low = np.full((b, n, m), INACTIVE_ROW_LOWER)
-            low[:, :, :k_used] = np.where(
-                used, offsets - np.einsum("bkmd,bd->bkm", nrm[:, :, :k_used], v0[:, :d]),
-                INACTIVE_ROW_LOWER)
-        return g, v_lo - v_free, v_hi - v_free, nrm, low
+            d = self.dims
+            nrm = np.asarray(normals, float).reshape(b, self.horizon, -1, d)[:, :, :self.rows]
+            off = np.asarray(offsets, float).reshape(b, self.horizon, -1)[:, :, :self.rows]
+            low = self._row_lower(nrm, off, v0)
+        return g, v_lo, v_hi, nrm, low
 
     def brake(self, v0_mps) -> np.ndarray:
         """The fallback command of a failed solve: stop within one period, within the bounds
@@ -334,13 +376,14 @@ class AgentMPC:
         time s). An agent whose batched solve fails is solved by the CasADi plugin (from a
         zero warm start); ok is False where that failed too or the result does not hold
         every row to ``FEASIBILITY_TOL`` (as :meth:`solve`)."""
-        numbers = self.qp_numbers(x0, x_ref, normals, offsets, u_prev)
+        numbers = self.batched_numbers(x0, x_ref, normals, offsets, u_prev)
         t0 = time.perf_counter()
         z, status = batch.solve(*numbers)
         ok = status >= 0
         if not ok.all():
             for i in np.flatnonzero(~ok):
-                one = self._casadi_data(*(None if a is None else a[i:i + 1] for a in numbers))
+                one = self._casadi_data(*self.qp_numbers(
+                    *(np.asarray(a)[i:i + 1] for a in (x0, x_ref, normals, offsets, u_prev))))
                 packed = np.zeros(self.parameter_size)
                 self.pack(packed, *(a[0] for a in one), np.zeros(self.solution_size))
                 got = self.evaluate(packed)
@@ -395,7 +438,8 @@ class AgentMPC:
                 & (z >= self._lbx - tol).all(1) & (z <= self._ubx + tol).all(1))
 
     def rows_hold(self, z, v_lo, v_hi, nrm, low) -> np.ndarray:
-        """:meth:`feasible` on the structured numbers of :meth:`qp_numbers`: the same rows
+        """:meth:`feasible` on the structured numbers of :meth:`qp_numbers` (or
+        :meth:`batched_numbers`: a row with a NaN bound never binds): the same rows
         (velocities dt·Σu, ORCA rows dt·n·Σu + σ_k) computed from their structure, without
         the sparse matrix (b, nz) -> (b,) bool."""
         b, n, tol = len(z), self.horizon, FEASIBILITY_TOL
@@ -407,7 +451,8 @@ class AgentMPC:
         if self.n_slack:
             sigma = z[:, self.n_u:]
             rows = np.einsum("bkmd,bkd->bkm", nrm, dv[:, :, :self.dims]) + sigma[:, :, None]
-            ok &= (sigma >= -tol).all(1) & (rows >= low - tol).all((1, 2))
+            broken = (rows < low - tol) | (np.isnan(rows) & np.isfinite(low))
+            ok &= (sigma >= -tol).all(1) & ~broken.any((1, 2))
         return ok
 
 

@@ -12,7 +12,8 @@
           dt n_kj . sum_{m<=k} u[3m + 0..d-1] + sigma_k >= o_kj      (N M rows)
           sigma_k >= 0                                             (ns rows)
 
-   Every row is written c'z >= b. The dual method starts from the optimum with the slack
+   Every row is written c'z >= b; an ORCA row whose bound o is NaN (an empty slot) never
+   counts as violated, so it never enters. The dual method starts from the optimum with the slack
    bounds active (sigma = 0, u = -H_u^-1 g_u: the multipliers of sigma >= 0 are the slack's
    linear weight, > 0) and adds the most violated row until none is violated by more than
    tol, dropping rows whose multipliers would turn negative. J (J J' = G^-1, J' C_A = [R; 0];

@@ -129,7 +129,8 @@ class BatchQP:
     def solve(self, g, v_lo, v_hi, normals, lower):
         """Solve b agents' QPs: g (b, nz) linear terms; v_lo, v_hi (b, 3N) bounds on dt·Σu
         (velocity change from the measured one, m/s); normals (b, N, M, dims) and lower
-        (b, N, M) the ORCA rows (an unused slot: zero normal and a low bound). Returns
+        (b, N, M) the ORCA rows, M ≤ ``rows`` (an unused slot: a NaN lower bound, or a low
+        one: a row that never binds). Returns
         z (b, nz) and status (b,) int: steps taken (0: the box-free optimum), < 0 failed
         (−1 step limit, −2 no step possible)."""
         b = len(g)
@@ -137,14 +138,17 @@ class BatchQP:
         g, v_lo, v_hi = f(g, dtype=float), f(v_lo, dtype=float), f(v_hi, dtype=float)
         if self.n_slack:
             normals, lower = f(normals, dtype=float), f(lower, dtype=float)
-            if normals.shape != (b, self.horizon, self.rows, self.dims):
-                raise ValueError(f"normals {normals.shape}: expected "
-                                 f"{(b, self.horizon, self.rows, self.dims)}")
+            m = normals.shape[2] if normals.ndim == 4 else -1
+            if (normals.shape != (b, self.horizon, m, self.dims) or not 0 <= m <= self.rows
+                    or lower.shape != (b, self.horizon, m)):
+                raise ValueError(f"normals {normals.shape}, lower {lower.shape}: expected "
+                                 f"({b}, {self.horizon}, M <= {self.rows}, {self.dims}) and "
+                                 f"({b}, {self.horizon}, M)")
         else:
-            normals, lower = np.zeros(1), np.zeros(1)
+            normals, lower, m = np.zeros(1), np.zeros(1), 0
         z = np.empty((b, self.nz))
         status = np.empty(b, dtype=np.int64)
-        args = (self.horizon, self.rows, self.dims, self.n_slack, self.dt_s, self.u_max_mps2,
+        args = (self.horizon, m, self.dims, self.n_slack, self.dt_s, self.u_max_mps2,
                 _ptr(self._J0), _ptr(self._R0), _ptr(self._Hinv), _ptr(g), _ptr(v_lo),
                 _ptr(v_hi), _ptr(normals), _ptr(lower), _ptr(z), _ptr(status), TOL, MAX_STEPS)
         call = self._lib.qp_solve_batch
