@@ -88,15 +88,18 @@ def test_a_drone_on_the_ground_leaves_the_overlap_metric():
     pos[:, 1] = [1.0, 0.0, 1.0]
     pos[10:, 1, 2] = np.linspace(1.0, 0.01, 10).tolist() + [0.01] * (ticks - 20)
     pos[20:, 0, 0] = 1.0
+    crash_tick = 10 + int(np.argmax(np.linspace(1.0, 0.01, 10) < metrics.CRASH_HEIGHT_M))
+    off_curve = np.zeros((ticks, 2))
+    off_curve[crash_tick:, 1] = 1.0                      # on the ground, 1 m off its curve
     log = {"t_s": 0.05 * np.arange(ticks), "positions_m": pos,
-           "curve_distance_m": np.zeros((ticks, 2)), "curve_point_m": pos.copy(),
+           "curve_distance_m": off_curve, "curve_point_m": pos.copy(),
            "mpc_time_s": np.zeros(ticks), "slack_mps": np.zeros((ticks, 2)),
            "solver_ok": np.ones((ticks, 2), bool)}
     counted = metrics.summarise(log, 0.0628, 0.05)
     left = metrics.summarise(log, 0.0628, 0.05, exclude_crashed=True)
     assert counted["vertical_overlap_time_s"] == pytest.approx(20 * 0.05)
     assert left["vertical_overlap_time_s"] == 0.0
-    crash_tick = 10 + int(np.argmax(np.linspace(1.0, 0.01, 10) < metrics.CRASH_HEIGHT_M))
+    assert counted["path_error_max_m"] == 1.0 and left["path_error_max_m"] == 0.0
     assert left["crashed"] == [{"agent": 1, "time_s": pytest.approx(0.05 * crash_tick)}]
 
 

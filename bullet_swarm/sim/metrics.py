@@ -53,14 +53,16 @@ def overlap_mask(positions_m: np.ndarray, footprint_radius_m: float) -> np.ndarr
     return h < 2.0 * footprint_radius_m
 
 
-def path_following(t_s: np.ndarray, curve_distance_m: np.ndarray) -> dict:
-    """Distance to the curve after each agent's initial convergence: mean, p95, max (m)."""
+def path_following(t_s: np.ndarray, curve_distance_m: np.ndarray,
+                   valid: np.ndarray | None = None) -> dict:
+    """Distance to the curve after each agent's initial convergence: mean, p95, max (m);
+    ``valid`` (T, n): the agent-ticks counted (None: all; a crashed drone's are not)."""
     samples = []
     for a in range(curve_distance_m.shape[1]):
         d = curve_distance_m[:, a]
         hit = np.nonzero(d < CONVERGED_M)[0]
         t_conv = min(t_s[hit[0]] if len(hit) else np.inf, CONVERGENCE_CAP_S)
-        samples.append(d[t_s >= t_conv])
+        samples.append(d[(t_s >= t_conv) if valid is None else (t_s >= t_conv) & valid[:, a]])
     s = np.concatenate(samples) if samples else np.zeros(0)
     if s.size == 0:
         return {"path_error_mean_m": None, "path_error_p95_m": None, "path_error_max_m": None}
@@ -313,7 +315,9 @@ def summarise(log: dict, footprint_radius_m: float, dt_s: float,
     """All metrics of a run from its log (see ``log.TrajectoryLog.arrays`` for the keys).
 
     ``exclude_crashed`` (the run loop sets it for a scenario with ``[[faults]]``): a drone
-    that crashes (:func:`crashed_mask`) leaves the pair metrics from then on, and the
+    that crashes (:func:`crashed_mask`) leaves the pair metrics and the path-following
+    statistics from then on, and the worst sinking under downwash (its per-drone figure
+    stays, and includes its fall if it was hit while falling), and the
     crashes are listed under ``crashed`` (empty list: none). Without it the metrics are
     those of every drone wherever it is, as before faults existed (a drone the downwash
     knocks to the ground still counts)."""
@@ -322,24 +326,30 @@ def summarise(log: dict, footprint_radius_m: float, dt_s: float,
     out: dict = {"duration_s": float(t[-1] + dt_s) if len(t) else 0.0,
                  "ticks": int(len(t)), "agents": int(pos.shape[1])}
     jam = None
-    scene = pos
+    scene, flying = pos, None
     if exclude_crashed:
         crashed = crashed_mask(pos)
         out["crashed"] = crashes(t, crashed)
         if crashed.any():
-            scene = without_crashed(pos, crashed)
+            scene, flying = without_crashed(pos, crashed), ~crashed
     if pos.shape[1] > 1 and len(t):
         pairs_out, jam = pair_metrics(t, scene, footprint_radius_m, dt_s)
         out.update(pairs_out)
-    out.update(path_following(t, log["curve_distance_m"]))
+    out.update(path_following(t, log["curve_distance_m"], flying))
     if jam is not None:
         free = jam_free(t, jam, dt_s)
+        if flying is not None:
+            free = free & flying
         d = log["curve_distance_m"][free]
         out["free_fraction"] = float(free.mean())
         out["path_error_free_p95_m"] = float(np.percentile(d, 95)) if d.size else None
     if "downwash_impulse_Ns" in log and len(t):
         out.update(downwash(t, pos, log["curve_point_m"], log["downwash_impulse_Ns"],
                             log["downwash_hits"], dt_s))
+        if flying is not None:  # a crashed drone's fall is not a sinking under downwash
+            kept = [x for x, down in zip(out["downwash_altitude_loss_per_drone_m"],
+                                         crashed.any(axis=0)) if not down]
+            out["downwash_altitude_loss_max_m"] = max(kept, default=0.0)
     st = log["mpc_time_s"][np.isfinite(log["mpc_time_s"])]  # per tick, all agents' solves
     out.update({
         "mpc_time_median_s": float(np.median(st)) if st.size else None,
