@@ -179,8 +179,11 @@ class Wind:
                              enumerate(zip(self.scales.sigma_mps, self.scales.length_m))]
         self._rng = np.random.default_rng([int(seed), WIND_STREAM])
         self._states = [f.start @ self._rng.standard_normal(f.size) for f in self._filters]
-        self._velocity = np.empty((0, 3))
-        self._displacement = np.zeros((1, 3))        # D at the start of each step
+        # W of each step drawn so far and D at the start of each step (one row more), in
+        # buffers that double when full (48 bytes a step: 12 MB an hour at 240 Hz)
+        self._drawn = 0
+        self._w = np.empty((CHUNK_STEPS, 3))
+        self._d = np.zeros((CHUNK_STEPS + 1, 3))
         self.speed_bound_mps = float(np.linalg.norm(self.mean_mps)) + BOUND_SIGMAS * math.sqrt(
             sum(s * s for s in self.scales.sigma_mps)) * (config.turbulence_w20_mps > 0.0)
         """|W| stays below this but with a probability of ~1e-4 per independent draw (the
@@ -205,13 +208,25 @@ class Wind:
                 gusts[:, k] = out
                 col += f.size
         velocity = self.mean_mps + gusts @ self.gust_axes.T
-        start = self._displacement[-1]
-        displacement = start + np.cumsum(velocity * self.dt_s, axis=0)
-        self._velocity = np.vstack([self._velocity, velocity])
-        self._displacement = np.vstack([self._displacement, displacement])
+        k = self._drawn
+        if k + steps > len(self._w):
+            grow = max(2 * len(self._w), k + steps)
+            self._w = np.concatenate([self._w[:k], np.empty((grow - k, 3))])
+            self._d = np.concatenate([self._d[:k + 1], np.empty((grow - k, 3))])
+        self._w[k:k + steps] = velocity
+        self._d[k + 1:k + steps + 1] = self._d[k] + np.cumsum(velocity * self.dt_s, axis=0)
+        self._drawn = k + steps
+
+    @property
+    def _velocity(self) -> np.ndarray:
+        return self._w[: self._drawn]
+
+    @property
+    def _displacement(self) -> np.ndarray:
+        return self._d[: self._drawn + 1]
 
     def _ensure(self, steps: int) -> None:
-        while len(self._velocity) < steps:
+        while self._drawn < steps:
             self._draw()
 
     # ----- read-outs -----
