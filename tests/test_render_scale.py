@@ -11,6 +11,7 @@ import pytest
 from bullet_swarm.method.curves import CoilCurve
 from bullet_swarm.output.render import FrameRenderer
 from bullet_swarm.output.render.frame import (
+    SPRITE_MAX_PX,
     TRAIL_SEGMENTS_MAX,
     _draw_segments,
     _grid_rects,
@@ -32,14 +33,14 @@ def positions(k: int) -> np.ndarray:
 
 @pytest.fixture(scope="module")
 def scene():
-    """A renderer of 256 spheres after 20 frames (2 trail positions pushed without drawing),
-    with its last frame."""
+    """A renderer of 256 spheres drawn as sprites, after 20 frames (2 trail positions pushed
+    without drawing), with its last frame."""
     world = World()
     colors = agent_colors(N)
     ids = world.add_marker_bodies(positions(0), 0.1, colors)
     curve = COIL.position(np.linspace(0.0, 2 * np.pi, 401), 0.0)
     fr = FrameRenderer(world.client, ids, colors, curve, size=SIZE, renderer="tiny",
-                       footprint_sum_m=0.1256)
+                       footprint_sum_m=0.1256, sprites=True)
     frame = None
     for k in range(20):
         pos = positions(k)
@@ -156,3 +157,97 @@ def test_drop_shadow_covers_the_image_of_its_disc():
             rows, cols = np.nonzero(dark)
             assert cols.min() >= x.min() - 1 and cols.max() <= x.max() + 1
             assert rows.min() >= y.min() - 1 and rows.max() <= y.max() + 1
+
+
+def test_sprites_are_where_and_what_the_back_end_draws(scene):
+    """At 256 agents a body is 3-8 px across: sprites (shaded discs) look alike. Against the
+    back-end's own image of the same bodies (TinyRenderer, whole top and perspective views):
+    the same pixels to within one (TinyRenderer's image sits half a pixel right and up of
+    the cameras' projection, which EGL's and the overlays follow), depths within a body
+    radius, and where both show an agent, the same agent (its hue, 1/256 apart from its
+    neighbours')."""
+    from matplotlib.colors import rgb_to_hsv
+    from scipy.ndimage import binary_dilation
+
+    def near(a, b) -> float:
+        """Fraction of a's pixels with one of b's among their 8 neighbours or themselves."""
+        return float(binary_dilation(b, np.ones((3, 3), bool))[a].mean())
+
+    fr, world, _, pos = scene
+    assert fr.sprites
+    rc = fr.backend
+    rc.sync(world.client, fr.ground_z_m)                     # the bodies too, for this test
+    for view in fr.views.values():
+        cam = view.camera
+        rgb, depth = rc.capture(cam.width_px, cam.height_px, cam.view_gl, cam.projection_gl,
+                                cache=False)
+        body = depth < 0.9999
+        img = np.zeros((cam.height_px, cam.width_px, 3), np.uint8)
+        clear = np.ones((cam.height_px, cam.width_px), np.float32)
+        drawn = fr._draw_sprites(img, clear, cam, pos)
+        sprite = drawn < 1.0
+        both = body & sprite
+        assert body.sum() > 1000 and 0.8 < sprite.sum() / body.sum() < 1.25, view.name
+        assert near(sprite, body) > 0.97 and near(body, sprite) > 0.97, view.name
+        gap = np.abs(cam.eye_depth_m(drawn[both]) - cam.eye_depth_m(depth[both]))
+        assert np.percentile(gap, 95) < 0.1, view.name
+        hue_a = rgb_to_hsv(img[both] / 255.0)[:, 0]
+        hue_b = rgb_to_hsv(rgb[both] / 255.0)[:, 0]
+        dh = np.abs(hue_a - hue_b)
+        assert np.mean(np.minimum(dh, 1 - dh) < 0.5 / N) > 0.85, view.name
+
+
+def test_sprites_are_chosen_for_small_bodies_only():
+    """By default the agents are sprites when every body's image is at most SPRITE_MAX_PX in
+    radius: swarm_1024's 1024 spheres in a 1280x480 frame are; 3 spheres on a 1 m circle at
+    640x400 (tests/test_render.py's scene) are not."""
+    from bullet_swarm import scenario
+    from bullet_swarm.method.curves import sample_curve
+
+    sc = scenario.load("swarm_1024")
+    s0 = np.array(sc.agents.s0, float)
+    with World() as world:
+        colors = agent_colors(len(s0))
+        ids = world.add_marker_bodies(sc.curve.position(s0, 0.0), sc.agents.radius_m, colors)
+        with FrameRenderer(world.client, ids, colors, sample_curve(sc.curve, 0.0),
+                           size=SIZE, renderer="tiny") as fr:
+            assert fr.sprites
+            for view in fr.views.values():
+                r, _, _ = fr._sprite_radius_px(view.camera, sc.curve.position(s0, 0.0))
+                assert 0.5 < r.max() <= SPRITE_MAX_PX
+    with World() as world:
+        pos = np.array([[0.8, 0.1, 1.2], [-0.6, 0.5, 2.0], [0.0, -0.7, 0.7]])
+        ids = world.add_marker_bodies(pos, 0.1, agent_colors(3))
+        curve = COIL.position(np.linspace(0.0, 2 * np.pi, 50), 0.0) / 8.0
+        with FrameRenderer(world.client, ids, agent_colors(3), curve, size=(640, 400),
+                           renderer="tiny") as fr:
+            assert not fr.sprites
+
+
+@pytest.mark.parametrize("upper", [0, 1])
+def test_the_nearest_sprite_wins_and_hides_what_is_behind(upper):
+    """Two agents one above the other, seen from the top: the upper one's colour shows at
+    their centre, whichever is listed first; the depth buffer then holds the upper one, so
+    that a trail point between the two is hidden; behind a nearer body, neither shows."""
+    pos = np.array([[0.3, 0.2, 1.0], [0.3, 0.2, 1.0]])
+    pos[upper, 2] = 1.6
+    colors = agent_colors(2)
+    with World() as world:
+        ids = world.add_marker_bodies(pos, 0.1, colors)
+        curve = COIL.position(np.linspace(0.0, 2 * np.pi, 50), 0.0) / 8.0
+        with FrameRenderer(world.client, ids, colors, curve, size=(640, 400),
+                           renderer="tiny", sprites=True) as fr:
+            cam = fr.top_camera
+            img = np.zeros((cam.height_px, cam.width_px, 3), np.uint8)
+            clear = np.ones((cam.height_px, cam.width_px), np.float32)
+            depth = fr._draw_sprites(img, clear, cam, pos)
+            (x, y), = cam.project(pos[upper:upper + 1])[0].astype(int)
+            shade = img[y, x] / fr.colors_rgb[upper]
+            assert np.ptp(shade) < 0.05 and 0.4 <= shade.mean() <= 1.0
+            mid = cam.depth_buffer_value(cam.project(pos.mean(axis=0, keepdims=True))[1])
+            assert depth[y, x] < mid[0]
+            # Behind something nearer than both (the back-end's depth): nothing drawn.
+            near = np.full_like(clear, cam.depth_buffer_value(cam.eye_m[2] - 1.7))
+            hidden = np.zeros_like(img)
+            assert np.array_equal(fr._draw_sprites(hidden, near, cam, pos), near)
+            assert not hidden.any()

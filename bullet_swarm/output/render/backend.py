@@ -427,7 +427,8 @@ class RenderClient:
         """Changes whenever :meth:`sync` finds a body added, removed or moved."""
         return self._scene_version
 
-    def sync(self, source_client, ground_z_m: float | None = None) -> None:
+    def sync(self, source_client, ground_z_m: float | None = None,
+             skip: frozenset[int] = frozenset()) -> None:
         """Bring the copies up to date with ``source_client`` (a PyBullet client id, or a
         :class:`SceneSnapshot`): new bodies are copied, removed ones dropped, and every copy
         moved to its link's current pose.
@@ -435,9 +436,10 @@ class RenderClient:
         With ``ground_z_m``, flat boxes (at most 2 cm thick) lying at that height are not
         copied: the caller draws the ground itself. (Both back-ends would shade the world's
         40 m ground box their own way, and TinyRenderer pays for every pixel it covers.)
+        The bodies in ``skip`` are neither copied nor read (the caller draws them itself).
         """
         scene = scene_source(source_client)
-        ids = scene.body_ids()
+        ids = scene.body_ids() - skip
         changed = False
         for gone in set(self._copies) - ids:
             changed = True

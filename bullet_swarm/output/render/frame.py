@@ -16,7 +16,9 @@ matrices (:mod:`.camera`), hidden where the depth buffer says something is in fr
 - each agent's trail (its last ``trail_length`` positions, fading with age) and a horizontal
   ring around it (radius ``footprint_sum_m / 2`` when given: two rings touch exactly when the
   agents' footprints start to overlap), both in the agent's colour;
-- air particles, as small dots.
+- air particles, as small dots;
+- the agents themselves when they are sprites (:meth:`FrameRenderer._draw_sprites`), with
+  their depth, before the overlays that they may hide.
 
 Text is drawn with PIL (``ImageDraw``), which matplotlib already depends on.
 
@@ -28,7 +30,9 @@ fast kind of fancy indexing), for all agents at once (no Python loop over agents
 trails and drop shadows are each one batch of samples or pixels); a frame that repeats the
 scene of the one before (video frame rate above the control rate) reuses the back-end's
 images. At scale the trails are decimated (at most :data:`TRAIL_SEGMENTS_MAX` segments a
-view) and rings a few pixels across get fewer vertices.
+view), rings a few pixels across get fewer vertices, and agents whose image is at most
+:data:`SPRITE_MAX_PX` in radius (1 024 in a 1280×480 frame) are drawn here as shaded discs,
+all at once, rather than by the back-end, whose every image costs microseconds per body.
 """
 
 from __future__ import annotations
@@ -104,10 +108,21 @@ def _splat(img: np.ndarray, xy_px: np.ndarray, rgb: np.ndarray, size_px: int,
 
 def _splat_px(img: np.ndarray, base_xy: np.ndarray, rgb: np.ndarray, size_px: int,
               alpha: float = 1.0) -> None:
-    """:func:`_splat` at the integer pixels ``base_xy`` (N, 2)."""
+    """:func:`_splat` at the integer pixels ``base_xy`` (N, 2). Opaque dots at the same pixel
+    as a later one are left out first: the later covers all of them (dense trails and rings
+    at scale put several samples in one pixel)."""
     if len(base_xy) == 0:
         return
     h, w = img.shape[:2]
+    col = np.asarray(rgb)
+    if alpha >= 1.0 and len(base_xy) > 64:
+        key = base_xy[:, 1] * (w + 2 * size_px + 1) + (base_xy[:, 0] + size_px)
+        _, first = np.unique(key[::-1], return_index=True)
+        last = np.sort(len(key) - 1 - first)
+        if len(last) < len(key):
+            base_xy = base_xy[last]
+            col = col[last] if col.ndim == 2 else col
+    rgb = col
     pix, ok = _brush_pixels(base_xy, w, h, size_px)
     ok = ok.ravel()
     idx = pix.ravel()[ok]
@@ -359,6 +374,17 @@ RING_VERTICES_MIN = 8
 """...at least, for rings only a few pixels across: about one vertex per ``RING_STEP_PX``
 pixels of the largest ring's circumference in the view, between these two."""
 RING_STEP_PX = 1.0
+SPRITE_MAX_PX = 3.0
+"""Agents whose image is at most this radius (pixels) in every view at the start are drawn
+here as shaded discs ("sprites", all at once) instead of by the back-end: a back-end image
+costs some 7-17 µs per body, whether it shows or not (.backend.RenderClient.BODY_COST_PX),
+which for a thousand agents is most of a frame, and at three pixels its shading shows
+nothing a disc does not."""
+SPRITE_MIN_PX = 0.5
+"""A sprite's radius at least: a body smaller than a pixel still covers the one it is in."""
+SPRITE_LIGHT = np.array([-0.35, 0.55, 0.76]) / np.linalg.norm([-0.35, 0.55, 0.76])
+"""Direction to the light in eye space (x right, y up, z towards the viewer): from the upper
+left and in front, as the back-ends light the bodies."""
 
 
 class FrameRenderer:
@@ -397,6 +423,9 @@ class FrameRenderer:
         The views side by side, left to right, sharing the width equally (the default, both:
         the perspective view on the left, the top view on the right). The cameras frame the
         same points whichever views are drawn.
+    sprites : bool or None
+        Draw the agents as shaded discs here rather than through the back-end (see
+        :data:`SPRITE_MAX_PX`); None (the default): when they are at most that small.
     """
 
     VIEWS = ("perspective", "top")
@@ -407,7 +436,7 @@ class FrameRenderer:
                  camera_distance_m: float | None = None, camera_yaw_deg: float = 30.0,
                  camera_pitch_deg: float = -25.0, footprint_sum_m: float | None = None,
                  trail_length: int = 45, ground_z_m: float | None = 0.0,
-                 tiles: bool = True, views=VIEWS) -> None:
+                 tiles: bool = True, views=VIEWS, sprites: bool | None = None) -> None:
         width, height = (int(v) for v in size)
         if width < 64 or height < 64:
             raise ValueError(f"frame size must be at least 64x64 px, got {width}x{height}")
@@ -462,6 +491,17 @@ class FrameRenderer:
                 camera = top_camera(np.vstack([framed, box]), x1 - x0, view_h)
             self.views[name] = View(name, camera, x0, 0)
         self._brush_px = 1 if width <= 900 else 2
+        # A sphere round each body (its AABB's half diagonal is too much for flat bodies; half
+        # the largest side holds a sphere or a level airframe), for sprites.
+        self.body_radius_m = 0.5 * np.max(aabbs[:, 1] - aabbs[:, 0], axis=1)
+        if sprites is None:
+            centres = aabbs.mean(axis=1)
+            sprites = n > 0 and all(
+                float(np.max(self._sprite_radius_px(v.camera, centres)[0])) <= SPRITE_MAX_PX
+                for v in self.views.values())
+        self.sprites = bool(sprites)
+        """Whether the agents are drawn as sprites (:meth:`_draw_sprites`)."""
+        self._skip = frozenset(self.body_ids) if self.sprites else frozenset()
         extent = float(np.max(np.ptp(framed[:, :2], axis=0)))
         self.grid_m = _nice_length_m(max(extent, 0.1) / 6.0)
         self._ground_cache: dict[int, tuple] = {}
@@ -516,7 +556,7 @@ class FrameRenderer:
     def render_view(self, camera: Camera) -> tuple[np.ndarray, np.ndarray]:
         """The bodies as PyBullet draws them from ``camera``, no overlays: RGB (H, W, 3) uint8
         and eye depth (H, W) in metres."""
-        self.backend.sync(self.source_client, self.ground_z_m)
+        self.backend.sync(self.source_client, self.ground_z_m, self._skip)
         rgb, depth = self._capture(camera)
         return rgb.copy(), camera.eye_depth_m(depth)
 
@@ -526,7 +566,7 @@ class FrameRenderer:
         positions (they extend the trails); ``particles_m`` (P, 3) or None."""
         pos = np.asarray(positions_m, float).reshape(len(self.body_ids), 3)
         self._push_trail(pos)
-        self.backend.sync(self.source_client, self.ground_z_m)
+        self.backend.sync(self.source_client, self.ground_z_m, self._skip)
         width, height = self.size
         frame = np.empty((height, width, 3), dtype=np.uint8)
         for view in self.views.values():
@@ -538,6 +578,8 @@ class FrameRenderer:
             else:
                 depth = self._paint_ground(img, rgb, depth, view.camera, pos,
                                            view.name == "perspective")
+            if self.sprites:
+                depth = self._draw_sprites(img, depth, view.camera, pos)
             self._overlay(img, depth, view.camera, pos, particles_m)
             frame[view.y0_px:view.y0_px + h, view.x0_px:view.x0_px + w] = img
         rows, cols, rgb = self._static
@@ -680,6 +722,57 @@ class FrameRenderer:
             shade = flat[inside & background.reshape(-1)[flat]]
             _put(_flat(img), shade, _flat(dark)[shade])
         return np.minimum(depth, plane)
+
+    def _sprite_radius_px(self, camera: Camera, pos: np.ndarray):
+        """Each agent's image radius in pixels (at least SPRITE_MIN_PX; 0 behind the camera),
+        its pixel position and eye depth."""
+        xy, depth, _ = camera.project(pos)
+        front = (depth > 1e-6) & np.isfinite(xy).all(axis=1)
+        r = np.zeros(len(pos))
+        r[front] = np.maximum(camera.focal_px * self.body_radius_m[front] / depth[front],
+                              SPRITE_MIN_PX)
+        return r, xy, depth
+
+    def _draw_sprites(self, img, depth, camera: Camera, pos: np.ndarray) -> np.ndarray:
+        """Draw the agents as spheres seen from afar: a disc of each body's image radius,
+        shaded as a sphere lit from :data:`SPRITE_LIGHT`, hidden where ``depth`` (raw buffer)
+        is nearer; the nearest sprite wins a pixel. Returns the depth buffer with the sprites
+        in it (so that trails and particles behind them are hidden). All agents at once: the
+        pixels of the square round each disc, gathered in one array."""
+        h, w = camera.height_px, camera.width_px
+        r, xy, d = self._sprite_radius_px(camera, pos)
+        x0 = np.clip(np.floor(xy[:, 0] - r), 0, w).astype(np.int64)
+        x1 = np.clip(np.floor(xy[:, 0] + r) + 1, 0, w).astype(np.int64)
+        y0 = np.clip(np.floor(xy[:, 1] - r), 0, h).astype(np.int64)
+        y1 = np.clip(np.floor(xy[:, 1] + r) + 1, 0, h).astype(np.int64)
+        bw = np.where(r > 0, np.maximum(x1 - x0, 0), 0)
+        count = bw * np.where(r > 0, np.maximum(y1 - y0, 0), 0)
+        agent = np.repeat(np.arange(len(pos)), count)
+        local = np.arange(int(count.sum())) - np.repeat(np.cumsum(count) - count, count)
+        bw_a = bw[agent]
+        px, py = x0[agent] + local % bw_a, y0[agent] + local // bw_a
+        # Offsets of the pixel centres from the disc's centre, in radii; image y is down.
+        dx = (px + 0.5 - xy[agent, 0]) / r[agent]
+        dy = (xy[agent, 1] - py - 0.5) / r[agent]
+        q = dx * dx + dy * dy
+        home = (px == np.floor(xy[agent, 0])) & (py == np.floor(xy[agent, 1]))
+        on = (q <= 1.0) | home
+        agent, px, py, dx, dy = agent[on], px[on], py[on], dx[on], dy[on]
+        nz = np.sqrt(np.clip(1.0 - q[on], 0.0, 1.0))
+        lit = np.clip(dx * SPRITE_LIGHT[0] + dy * SPRITE_LIGHT[1] + nz * SPRITE_LIGHT[2],
+                      0.0, 1.0)
+        eye_m = d[agent] - self.body_radius_m[agent] * nz
+        raw = camera.depth_buffer_value(eye_m).astype(np.float32)
+        flat = py * w + px
+        depth = np.array(depth, dtype=np.float32)           # a copy that can be written
+        seen = raw < depth.reshape(-1)[flat]
+        order = np.argsort(-eye_m[seen], kind="stable")     # far first: the nearest wins
+        flat, agent, lit, raw = flat[seen][order], agent[seen][order], lit[seen][order], \
+            raw[seen][order]
+        col = np.clip(self.colors_rgb[agent] * (0.4 + 0.6 * lit)[:, None], 0, 255)
+        _put(_flat(img), flat, col.astype(np.uint8))
+        depth.reshape(-1)[flat] = raw
+        return depth
 
     def _push_trail(self, pos: np.ndarray) -> None:
         self._trail = np.roll(self._trail, -1, axis=0)
