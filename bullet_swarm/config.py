@@ -362,6 +362,14 @@ class AvoidanceConfig(Section):
                                    "method)", lo=0.0, hi=10.0)
     right_hand_range_m: float = option(0.5, "right-hand rule acts on neighbours ahead closer "
                                        "than this, horizontally, m", lo=0.0, lo_open=True)
+    wake_force_fraction: float = option(0.05, "wake method: a drone's band ends where its jet "
+                                        "pushes the drone below with less than this fraction "
+                                        "of that drone's weight (docs/method.md §3.6)",
+                                        lo=0.0, hi=1.0, lo_open=True)
+    wake_share: float = option(0.75, "wake method: the share of the avoidance taken by the "
+                               "drone that would sit in the other's wake (the lower one; "
+                               "level, the lighter); the other takes the rest (docs/method.md "
+                               "§3.6)", lo=0.5, hi=1.0)
 
 
 @dataclasses.dataclass(frozen=True)

@@ -94,6 +94,7 @@ AVOIDANCE: Registry[Any] = Registry("avoidance method", {
     "orca2d": "bullet_swarm.method.avoidance:ORCA_2D",
     "orca3d": "bullet_swarm.method.avoidance:ORCA_3D",
     "none": "bullet_swarm.method.avoidance:NO_AVOIDANCE",
+    "wake": "bullet_swarm.method.wake:WAKE",
 })
 
 #: MPC solver → a Solver (bullet_swarm.method.solvers): the QP solvers and IPOPT.

@@ -1,0 +1,249 @@
+"""``wake``: avoidance shaped like the downwash wake, not an infinite cylinder (docs/method.md
+§3.6; issue 17).
+
+This module owns the method's rows and its neighbour choice; the region itself is
+bullet_swarm/method/wake_shape.py. For each pair it keeps the lower drone out of a frustum
+below the upper one: as deep as the upper drone's jet pushes the lower one with at least
+``avoidance.wake_force_fraction`` of its weight (the band), as wide as the wake's edge plus the
+lower drone's rotor tips (the cone), never narrower than r_i + r_j. Below the band drones may
+stack freely; above and beside each other they keep r_i + r_j.
+
+The rows (3D, on v_x, v_y, v_z): at each horizon step k, from the positions propagated at
+constant velocity (as orca2d/orca3d, docs/method.md §3.5), y = p_j − p_i; q, the point of the
+pair's frustum closest to y, and m, the outward unit normal there. The half-space
+{y' : m·(y' − q) ≥ 0} holds no point of the (convex) frustum, and the relative position stays in
+it for t ∈ [0, τ] when m·(v_i − v_j) ≤ gap/τ (gap = |y − q|; inside the frustum, gap < 0 and
+T_s replaces τ, as RVO2 does). Agent i takes the share λ_ij of the correction and agent j the
+share λ_ji = 1 − λ_ij: the row of i is (−m)·v ≥ −m·v_i + λ_ij·(m·w₀ − gap/τ), w₀ = v_i − v_j.
+
+Airframes: each agent's (CrazyflieParams) through :class:`WakeAvoidance` (``airframes`` at
+construction, or the ``airframes`` keyword of :meth:`WakeAvoidance.rows`); the registered
+``wake`` flies Crazyflie 2.1s unless told otherwise (the run loop passes radii, not airframes).
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+
+import numpy as np
+
+from bullet_swarm.config import AvoidanceConfig
+from bullet_swarm.method.avoidance import (AvoidanceMethod, AvoidanceRows, NeighbourView,
+                                           pair_radii)
+from bullet_swarm.method.neighbours import pairs_within
+from bullet_swarm.method import wake_shape
+from bullet_swarm.method.wake_shape import AirframeFigures
+
+
+@lru_cache(maxsize=1)
+def _default_airframe():
+    from bullet_swarm.models.quadrotor.params import CrazyflieParams
+    return CrazyflieParams()
+
+
+@lru_cache(maxsize=1)
+def _default_downwash():
+    from bullet_swarm.physics.downwash.params import DownwashParams
+    return DownwashParams()
+
+
+class WakeAvoidance(AvoidanceMethod):
+    """The ``wake`` method. ``airframes``: one airframe for all agents or a sequence, one per
+    agent (CrazyflieParams; default the Crazyflie 2.1); ``downwash``: the jet model's constants
+    (DownwashParams; default its defaults)."""
+
+    dims = 3
+    uses_views = True
+
+    def __init__(self, airframes=None, downwash=None) -> None:
+        self.airframes = airframes
+        self.downwash = downwash
+
+    # ----- per-agent figures -----
+    def figures(self, n: int, airframes=None):
+        """Per-agent arrays (n,) of what the geometry needs, from the airframes given here,
+        at construction, or the Crazyflie 2.1: kinds (n,) int, and the distinct airframes'
+        AirframeFigures."""
+        frames = airframes if airframes is not None else self.airframes
+        if frames is None:
+            frames = _default_airframe()
+        if not isinstance(frames, (list, tuple)):
+            frames = (frames,) * n
+        if len(frames) != n:
+            raise ValueError(f"wake: {len(frames)} airframes given for {n} agents")
+        distinct, kinds = [], np.empty(n, dtype=np.int64)
+        for a, frame in enumerate(frames):
+            fig = AirframeFigures.of(frame)
+            if fig not in distinct:
+                distinct.append(fig)
+            kinds[a] = distinct.index(fig)
+        return kinds, distinct
+
+    # ----- the interface -----
+    def rows(self, positions_m, velocities_mps, config, radius_m, horizon, dt_s, view=None,
+             airframes=None):
+        n = len(positions_m)
+        m_slots = config.max_neighbours
+        normals = np.zeros((n, horizon, m_slots, 3))
+        offsets = np.full((n, horizon, m_slots), np.nan)
+        if n < 2:
+            return AvoidanceRows(normals, offsets, np.zeros(n, dtype=int))
+        p = np.asarray(positions_m, dtype=float)
+        v = np.asarray(velocities_mps, dtype=float)
+        geo = self.geometry(n, config, radius_m, airframes)
+        if view is None:
+            nbrs, piece = self.neighbours(p, geo, config)
+            idx = np.where(nbrs >= 0, nbrs, 0)
+            pj, vj = p[idx], v[idx]
+            inflation = np.zeros(nbrs.shape)
+            resp = np.full(nbrs.shape, 0.5)
+        else:
+            nbrs, piece = self.view_neighbours(p, view, geo, config)
+            idx = np.where(nbrs >= 0, nbrs, 0)
+            rows_i = np.arange(n)[:, None]
+            pj, vj = view.positions_m[rows_i, idx], view.velocities_mps[rows_i, idx]
+            inflation = view.inflation_m[rows_i, idx]
+            resp = view.responsibility[rows_i, idx]
+        used = nbrs >= 0
+        ii = np.broadcast_to(np.arange(n)[:, None], nbrs.shape)
+        lam = share(p[:, 2][:, None], pj[..., 2], geo.mass[:, None], geo.mass[idx],
+                    geo.radii[:, None] + geo.radii[idx], config.wake_share)
+        # towards a neighbour the sensing layer found non-responsive (responsibility 1), i's
+        # shares move from the wake's towards 1 (it makes the whole correction and may use
+        # the whole margin, as RVO2 does for an obstacle)
+        full = (resp - 0.5) * 2.0
+        lam_fix = lam + full * (1.0 - lam)
+        lam_margin = (1.0 - lam) + full * lam
+        lead = dt_s * np.arange(1, horizon + 1)[:, None]               # (N, 1)
+        # relative positions at each step k (n, M, N, 3), velocities held (§3.5)
+        y = (pj - p[:, None, :])[:, :, None, :] + lead * (vj - v[:, None, :])[:, :, None, :]
+        w0 = (v[:, None, :] - vj)[:, :, None, :]
+        gap, m = geo.gap_and_normal(y, ii[..., None], idx[..., None], piece[..., None])
+        gap = gap - inflation[..., None]
+        bound = gap / np.where(gap < 0.0, dt_s, config.tau_s)
+        excess = np.einsum("...d,...d->...", m, w0) - bound
+        own = np.einsum("...d,...d->...", m, v[:, None, None, :])
+        # a correction (excess > 0) is shared λ : 1 − λ, a margin (excess < 0) 1 − λ : λ, so
+        # the drone at risk both does more of the avoiding and claims less of the free room
+        off = -own + np.where(excess > 0.0, lam_fix[..., None], lam_margin[..., None]) * excess
+        normals[:] = np.where(used[:, None, :, None], np.transpose(-m, (0, 2, 1, 3)), 0.0)
+        offsets[:] = np.where(used[:, None, :], np.transpose(off, (0, 2, 1)), np.nan)
+        return AvoidanceRows(normals, offsets, _distinct_per_row(nbrs))
+
+    def geometry(self, n: int, config: AvoidanceConfig, radius_m, airframes=None):
+        """The tick's pair geometry (:class:`PairGeometry`) for n agents of these airframes
+        (or the method's) and ORCA radii."""
+        r = pair_radii(radius_m, n)
+        radii = np.full(n, r) if np.ndim(r) == 0 else np.asarray(r, dtype=float)
+        kinds, distinct = self.figures(n, airframes)
+        dw = self.downwash or _default_downwash()
+        band = np.array([[wake_shape.band_depth_m(u, l, config.wake_force_fraction,
+                                                  dw.spread_sigma) for l in distinct]
+                         for u in distinct])
+        fig = {name: np.array([getattr(f, name) for f in distinct])[kinds]
+               for name in ("tip_radius_m", "rotor_height_m", "mass_kg")}
+        return PairGeometry(band[kinds[:, None], kinds[None, :]], fig["tip_radius_m"],
+                            fig["rotor_height_m"], fig["mass_kg"], radii, dw.scatter_tan)
+
+    # ----- neighbours -----
+    def neighbours(self, p, geo: "PairGeometry", config: AvoidanceConfig):
+        """Each agent's rows: (neighbour, piece) slots, (n, max_neighbours) each, −1 where
+        empty. The candidates are the agents within ``neighbour_radius_m`` horizontally (a
+        wake is vertical: a drone far below but close horizontally matters), each with the
+        pair's three pieces (:data:`PIECES`); an agent keeps the ``max_neighbours`` pieces its
+        relative position is closest to now (smallest gap), ties by neighbour then piece."""
+        i, j, _ = pairs_within(p[:, :2], config.neighbour_radius_m)
+        return self._slots(len(p), np.r_[i, j], np.r_[j, i], p, None, geo, config)
+
+    def view_neighbours(self, p, view: NeighbourView, geo: "PairGeometry",
+                        config: AvoidanceConfig):
+        """:meth:`neighbours` on what each agent knows (dense, O(n²), as the view)."""
+        gap_h = view.positions_m[..., :2] - p[:, None, :2]
+        near = view.known & (np.einsum("ijk,ijk->ij", gap_h, gap_h)
+                             < config.neighbour_radius_m ** 2)
+        i, j = np.nonzero(near)
+        return self._slots(len(p), i, j, p, view, geo, config)
+
+    def _slots(self, n, i, j, p, view, geo, config):
+        k = len(PIECES)
+        i, j = np.repeat(i, k), np.repeat(j, k)
+        piece = np.tile(np.arange(k), len(i) // k)
+        pj = p[j] if view is None else view.positions_m[i, j]
+        gap, _ = geo.gap_and_normal(pj - p[i], i, j, piece)
+        m = config.max_neighbours
+        nbrs, pieces_ = np.full((n, m), -1, dtype=np.int64), np.zeros((n, m), dtype=np.int64)
+        if len(i) == 0:
+            return nbrs, pieces_
+        order = np.lexsort((piece, j, gap, i))
+        i, j, piece = i[order], j[order], piece[order]
+        rank = np.arange(len(i)) - np.searchsorted(i, np.arange(n))[i]
+        keep = rank < m
+        nbrs[i[keep], rank[keep]] = j[keep]
+        pieces_[i[keep], rank[keep]] = piece[keep]
+        return nbrs, pieces_
+
+
+#: The convex pieces of a pair's forbidden region, in y = p_j − p_i: the cylinder
+#: ρ ≤ r_i + r_j over −H_ij ≤ y_z ≤ H_ji (the bodies' clearance over both bands), the cone
+#: below j (0 ≤ y_z ≤ H_ji, i in j's wake) and the cone below i (−H_ij ≤ y_z ≤ 0).
+PIECES = ("cylinder", "cone below j", "cone below i")
+
+
+def _distinct_per_row(nbrs: np.ndarray) -> np.ndarray:
+    """How many distinct neighbours (≥ 0 entries) each row of ``nbrs`` holds."""
+    s = np.sort(nbrs, axis=1)
+    first = np.ones(s.shape, dtype=bool)
+    first[:, 1:] = s[:, 1:] != s[:, :-1]
+    return (first & (s >= 0)).sum(axis=1)
+
+
+def share(z_i, z_j, mass_i, mass_j, pair_radius_m, wake_share: float):
+    """λ_ij, the share of the avoidance agent i takes towards j (arrays broadcast):
+    0.5 + (s − 0.5)·g, g = clip((z_j − z_i)/(r_i + r_j) + sign(m_j − m_i), −1, 1), s =
+    ``avoidance.wake_share``. The lower drone of a pair more than r_i + r_j apart vertically
+    takes s, the upper 1 − s; level, the lighter takes s (equal airframes: 0.5 each); in
+    between the share moves linearly, so it never jumps. g_ji = −g_ij: λ_ij + λ_ji = 1."""
+    g = np.clip((z_j - z_i) / pair_radius_m + np.sign(mass_j - mass_i), -1.0, 1.0)
+    return 0.5 + (wake_share - 0.5) * g
+
+
+class PairGeometry:
+    """The pairs' figures at one tick: ``band`` (n, n), H of agent u's jet on agent l (m,
+    from the jet, before the floor r_u + r_l); per agent (n,): rotor-tip radius, rotor-plane
+    height, mass, ORCA radius; tan θ of the wake's edge."""
+
+    def __init__(self, band, tips, heights, mass, radii, scatter_tan) -> None:
+        self.band, self.tips, self.heights = band, tips, heights
+        self.mass, self.radii, self.scatter_tan = mass, radii, scatter_tan
+
+    def gap_and_normal(self, y, i, j, piece):
+        """Gap (m, signed: < 0 inside) from the relative positions y = p_j − p_i (..., 3) to
+        piece ``piece`` (:data:`PIECES`) of the pair (i, j), and the piece's outward unit
+        normal m (..., 3) at the closest point, in y's space; i, j, piece broadcast against
+        y[..., 0]. The pair seen from j (−y, the cones' labels swapped) gets the same gap and
+        −m."""
+        i, j, piece = np.broadcast_arrays(i, j, piece, y[..., 0])[:3]
+        r = self.radii[i] + self.radii[j]
+        tan = self.scatter_tan
+        a_ji, h_ji = wake_shape.pieces(self.tips[j], self.heights[j], self.tips[i],
+                                       self.band[j, i], r, tan)
+        a_ij, h_ij = wake_shape.pieces(self.tips[i], self.heights[i], self.tips[j],
+                                       self.band[i, j], r, tan)
+        cyl, below_j = piece == 0, piece == 1
+        sz = np.where(piece == 2, -1.0, 1.0)   # the cone below i measures depth downwards
+        zeta = sz * y[..., 2]
+        c0 = np.where(cyl, r, np.where(below_j, a_ji, a_ij))
+        slope = np.where(cyl, 0.0, tan)
+        lo = np.where(cyl, -h_ij, 0.0)
+        hi = np.where(cyl | below_j, h_ji, h_ij)
+        rho = np.hypot(y[..., 0], y[..., 1])
+        gap, n_rho, n_zeta = wake_shape.frustum_gap(rho, zeta, c0, slope, lo, hi)
+        # horizontal direction from i to j; on the axis, ±x by index (antisymmetric)
+        ok = rho > 1e-12
+        safe = np.where(ok, rho, 1.0)
+        ex = np.where(ok, y[..., 0] / safe, np.where(j > i, 1.0, -1.0))
+        ey = np.where(ok, y[..., 1] / safe, 0.0)
+        return gap, np.stack([n_rho * ex, n_rho * ey, n_zeta * sz], axis=-1)
+
+
+WAKE = WakeAvoidance()

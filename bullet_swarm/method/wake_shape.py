@@ -1,0 +1,142 @@
+"""The region a drone must keep out of below another: the wake's band and cone (docs/method.md
+§3.6).
+
+This module owns the geometry of the ``wake`` avoidance method, free of PyBullet and of the MPC:
+for an upper drone u and a lower drone l (their airframes, CrazyflieParams of
+bullet_swarm/models/quadrotor/params.py, read through their public figures) and the jet model
+of the particle downwash (DownwashParams, bullet_swarm/physics/downwash/params.py: one
+definition of its constants),
+
+* the band depth H_ul (m): how far below u its jet still pushes l with at least a fraction η of
+  l's weight (:func:`band_depth_m`);
+* the clearance c_ul(d) (m) at depth d inside the band: the wake's edge at that depth plus l's
+  rotor-tip radius, never less than r_u + r_l (:func:`cone_clearance_m`); and
+* that region as convex pieces, a cone and a cylinder (:func:`pieces`), and the closest point
+  of a relative position to a piece (:func:`frustum_gap`), from which the method's rows are
+  made (bullet_swarm/method/wake.py).
+
+The jet (docs/downwash.md, "The model"): momentum flux J = the upper drone's thrust, its weight
+in hover; the momentum-flux profile at depth d is a Gaussian of standard deviation
+σ(d)² = (k·d)² + σ₀² per lateral axis, k = S/(2√ln2) (DownwashParams.spread_sigma, 0.0565 for
+S = 0.094) and σ₀² = arm²/2 + R_p²/4 the spread of the emission points over the four rotor discs
+(hubs at ``arm`` from the centre, discs of radius R_p). The lower drone takes the flux through
+its rotor-tip disc of radius a_l: F(d) = J·(1 − exp(−a_l²/(2σ(d)²))), the fraction of a 2D
+Gaussian inside a centred disc. Solving F(H) = η·W_l gives H in closed form.
+
+The wake's edge: the particles leave the rotor discs (at most a_u = arm + R_p from the centre,
+in the rotor plane ``rotor_height_m`` above the centre of mass) along directions truncated to
+the scattering cone (DownwashParams.scatter_tan, tan 10°), so in still air below a level drone no
+particle is ever farther than R_w(d) = a_u + tan θ·(d + h_u) from its axis at depth d.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+@dataclass(frozen=True)
+class AirframeFigures:
+    """The figures of one airframe the wake's geometry needs (SI), taken from its public
+    parameters: weight W (N, = the hover thrust, the jet's momentum flux J), rotor-tip radius
+    a (m), emission spread σ₀ (m), rotor plane height h above the centre of mass (m), mass (kg,
+    for the share of responsibility)."""
+
+    weight_N: float
+    tip_radius_m: float
+    source_sigma_m: float
+    rotor_height_m: float
+    mass_kg: float
+
+    @classmethod
+    def of(cls, airframe) -> "AirframeFigures":
+        """From a CrazyflieParams (or any object with its public figures)."""
+        return cls(weight_N=airframe.weight_N, tip_radius_m=airframe.footprint_radius_m,
+                   source_sigma_m=math.sqrt(airframe.arm_m ** 2 / 2.0
+                                            + airframe.prop_radius_m ** 2 / 4.0),
+                   rotor_height_m=airframe.rotor_height_m, mass_kg=airframe.mass_kg)
+
+
+def band_depth_m(upper: AirframeFigures, lower: AirframeFigures, force_fraction: float,
+                 spread_sigma: float) -> float:
+    """H_ul: the depth below the upper drone's centre beyond which its jet pushes the lower
+    drone, centred below it, with less than ``force_fraction`` η of the lower drone's weight
+    (m; 0 if it never pushes that hard). Closed form of F(H) = η·W_l with the module's F."""
+    frac = force_fraction * lower.weight_N / upper.weight_N  # of the upper's momentum flux
+    if frac >= 1.0:
+        return 0.0
+    sigma2 = lower.tip_radius_m ** 2 / (-2.0 * math.log1p(-frac))
+    jet2 = sigma2 - upper.source_sigma_m ** 2
+    return math.sqrt(jet2) / spread_sigma if jet2 > 0.0 else 0.0
+
+
+def jet_force_N(upper: AirframeFigures, lower: AirframeFigures, depth_m,
+                spread_sigma: float):
+    """F(d): the downward force of the upper drone's jet on the lower drone centred at depth d
+    below it (N): J·(1 − exp(−a_l²/(2σ(d)²)))."""
+    d = np.asarray(depth_m, dtype=float)
+    sigma2 = (spread_sigma * d) ** 2 + upper.source_sigma_m ** 2
+    return upper.weight_N * -np.expm1(-lower.tip_radius_m ** 2 / (2.0 * sigma2))
+
+
+def cone_clearance_m(tip_upper_m, rotor_height_upper_m, tip_lower_m, depth_m, pair_radius_m,
+                     scatter_tan: float):
+    """c_ul(d) = max(r_u + r_l, R_w(d) + a_l), R_w(d) = a_u + tan θ·(d + h_u): the horizontal
+    clearance the lower drone keeps at depth d (m) inside the band, from the upper drone's tip
+    radius a_u and rotor height h_u, the lower's tip radius a_l and the pair's radii r_u + r_l
+    (m; arrays broadcast)."""
+    edge = tip_upper_m + scatter_tan * (np.asarray(depth_m, dtype=float) + rotor_height_upper_m)
+    return np.maximum(pair_radius_m, edge + tip_lower_m)
+
+
+def pieces(tip_upper_m, rotor_height_upper_m, tip_lower_m, band_m, pair_radius_m,
+           scatter_tan: float):
+    """The forbidden region of (upper, lower) pairs below the upper drone as two convex
+    pieces in its meridian plane (depth ζ below the upper drone's centre, distance ρ from its
+    axis): the cone {0 ≤ ζ ≤ H, ρ ≤ a₀ + tan θ·ζ}, a₀ = a_u + tan θ·h_u + a_l, whose radius is
+    :func:`cone_clearance_m` without its floor, and the cylinder {0 ≤ ζ ≤ H, ρ ≤ r_u + r_l},
+    the floor. Their union is {ρ < c_ul(ζ)} over the band. H = max(H_ul, r_u + r_l)
+    (``band_m`` = H_ul from :func:`band_depth_m`): the band never ends closer than the bodies'
+    own clearance. Returns (a0_m, H_m), arrays broadcast."""
+    a0 = cone_clearance_m(tip_upper_m, rotor_height_upper_m, tip_lower_m, 0.0, 0.0,
+                          scatter_tan)
+    return a0, np.maximum(band_m, pair_radius_m)
+
+
+def frustum_gap(rho_m, zeta_m, c0_m, slope, lo_m, hi_m):
+    """Signed distance from the points (ρ, ζ) of a meridian half-plane (ρ ≥ 0 the distance
+    from the axis) to the frustum {lo ≤ ζ ≤ hi, ρ ≤ c₀ + s·(ζ − lo)} (s ≥ 0), and the unit
+    outward direction (n_ρ, n_ζ) at its closest point. Outside: the distance to the nearest of
+    its three faces (top ζ = lo, side, bottom ζ = hi: segments), positive; inside: minus the
+    distance to the nearest face. All arguments broadcast. Returns (gap_m, n_rho, n_zeta)."""
+    rho, zeta = np.asarray(rho_m, dtype=float), np.asarray(zeta_m, dtype=float)
+    c0, s, lo, hi = (np.asarray(a, dtype=float) for a in (c0_m, slope, lo_m, hi_m))
+    norm = np.sqrt(1.0 + s * s)
+    lat_rho, lat_zeta = 1.0 / norm, -s / norm  # outward normal of the side
+    signed_lat = (rho - c0 - s * (zeta - lo)) / norm
+    inside = (signed_lat <= 0.0) & (zeta >= lo) & (zeta <= hi)
+    # inside: the nearest face (0 top, 1 side, 2 bottom)
+    d_in = np.stack([zeta - lo, -signed_lat, hi - zeta])
+    face_in = np.argmin(d_in, axis=0)
+    gap_in = -np.min(d_in, axis=0)
+    # outside: the nearest point on each face segment
+    c_hi = c0 + s * (hi - lo)
+    t = np.clip(((rho - c0) * s + (zeta - lo)) / (1.0 + s * s), 0.0, hi - lo)
+    cand = ((rho - np.clip(rho, 0.0, c0), zeta - lo),             # top
+            (rho - (c0 + s * t), zeta - (lo + t)),                # side
+            (rho - np.clip(rho, 0.0, c_hi), zeta - hi))           # bottom
+    dist = np.stack([np.hypot(a, b) for a, b in cand])
+    face_out = np.argmin(dist, axis=0)
+    d_out = np.min(dist, axis=0)
+    dr = np.choose(face_out, [a for a, _ in cand])
+    dz = np.choose(face_out, [b for _, b in cand])
+    face = np.where(inside, face_in, face_out)
+    # the faces' own normals, for inside points and points on the boundary
+    own_rho = np.choose(face, [np.zeros_like(lat_rho), lat_rho, np.zeros_like(lat_rho)])
+    own_zeta = np.choose(face, [-np.ones_like(lat_zeta), lat_zeta, np.ones_like(lat_zeta)])
+    ok = ~inside & (d_out > 1e-12)
+    safe = np.where(ok, d_out, 1.0)
+    n_rho = np.where(ok, dr / safe, own_rho)
+    n_zeta = np.where(ok, dz / safe, own_zeta)
+    return np.where(inside, gap_in, d_out), n_rho, n_zeta

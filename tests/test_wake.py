@@ -1,0 +1,275 @@
+"""The ``wake`` avoidance method (bullet_swarm/method/wake.py, wake_shape.py; docs/method.md §3.6).
+
+- Band depth: H from the closed form equals the depth where an independent quadrature of the
+  jet's momentum flux through the lower drone's rotor-tip disc falls to η of its weight, and H
+  grows with the upper drone's thrust (= weight in hover).
+- Geometry: for sampled pair states and sampled velocities, a pair of velocities both agents'
+  rows allow never carries the relative position into the exact forbidden region within τ (the
+  region written out again here from its definition: band from the quadrature, cone from the
+  wake's edge, floor r_i + r_j); the same check catches rows made with a planted wrong cone
+  angle and a planted shallow band. The rows are reciprocal: opposite normals, shares adding
+  to the whole correction.
+- Flight: downwash_pair with quadrotors and particles (12 s, two seeds): ``wake`` keeps the
+  downwash impulse and the altitude loss under bounds that ``orca3d`` exceeds on the same runs.
+  Two point masses crossing 4.4 m apart in height (beyond the band): ``wake`` lets them pass over
+  each other (closest horizontal approach under the footprint, smaller path error) where
+  ``orca2d`` keeps them r_i + r_j apart. A light and a heavy agent meeting level: the light one
+  yields more.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+
+import numpy as np
+import pytest
+
+import bullet_swarm as bs
+from bullet_swarm.config import AvoidanceConfig
+from bullet_swarm.method import wake_shape
+from bullet_swarm.method.wake import WAKE, WakeAvoidance
+from bullet_swarm.models.quadrotor.params import CrazyflieParams
+from bullet_swarm.physics.downwash.params import DownwashParams
+
+CF = CrazyflieParams()
+HEAVY = dataclasses.replace(CF, name="heavy", mass_kg=0.1)  # 3.7x the thrust, same geometry
+DW = DownwashParams()
+
+
+# ----- an independent statement of the forbidden region -----
+
+def flux_fraction_quadrature(sigma_m: float, disc_m: float, n: int = 300) -> float:
+    """Fraction of an isotropic 2D Gaussian (σ per axis) inside a centred disc, by midpoint
+    quadrature on a Cartesian grid (not the closed form)."""
+    x = (np.arange(n) + 0.5) / n * 2.0 * disc_m - disc_m
+    xx, yy = np.meshgrid(x, x)
+    inside = xx ** 2 + yy ** 2 <= disc_m ** 2
+    dens = np.exp(-(xx ** 2 + yy ** 2) / (2.0 * sigma_m ** 2)) / (2.0 * math.pi * sigma_m ** 2)
+    return float((dens * inside).sum() * (2.0 * disc_m / n) ** 2)
+
+
+def jet_push_N(upper, lower, depth_m: float) -> float:
+    """The jet's push on the lower drone centred at this depth (docs/downwash.md's jet: momentum
+    flux = the upper drone's weight, Gaussian spread σ = S/(2√ln2)·d about the emission points'
+    spread), through the lower drone's rotor-tip disc."""
+    src2 = upper.arm_m ** 2 / 2.0 + upper.prop_radius_m ** 2 / 4.0
+    sigma = math.sqrt((DW.jet_spreading_rate / (2.0 * math.sqrt(math.log(2.0))) * depth_m) ** 2
+                      + src2)
+    return upper.weight_N * flux_fraction_quadrature(sigma, lower.footprint_radius_m)
+
+
+@functools.lru_cache(maxsize=None)
+def band_by_bisection(upper, lower, eta: float) -> float:
+    """The depth where :func:`jet_push_N` falls to η of the lower drone's weight (to 0.1 mm)."""
+    lo, hi = 0.0, 30.0
+    for _ in range(19):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if jet_push_N(upper, lower, mid) > eta * lower.weight_N else (lo, mid)
+    return 0.5 * (lo + hi)
+
+
+def penetration_m(y: np.ndarray, frames_i, frames_j, r_sum: float, bands: dict) -> np.ndarray:
+    """How far inside the exact region each relative position y = p_j − p_i (..., 3) is (m;
+    0 outside): min(clearance − ρ, H − depth) where inside. The upper drone is the higher one;
+    the clearance at depth d is max(r_i + r_j, a_u + tan θ·(d + h_u) + a_l)."""
+    j_up = y[..., 2] > 0.0
+    d = np.abs(y[..., 2])
+    rho = np.hypot(y[..., 0], y[..., 1])
+    tan = math.tan(math.radians(DW.scatter_half_angle_deg))
+    out = np.zeros(y.shape[:-1])
+    for up_is_j in (True, False):
+        u, low = (frames_j, frames_i) if up_is_j else (frames_i, frames_j)
+        h = max(bands[(u.name, low.name)], r_sum)
+        clear = np.maximum(r_sum, u.footprint_radius_m + tan * (d + u.rotor_height_m)
+                           + low.footprint_radius_m)
+        pen = np.minimum(clear - rho, h - d)
+        sel = (j_up == up_is_j) & (pen > 0.0)
+        out = np.where(sel, pen, out)
+    return out
+
+
+@pytest.fixture(scope="module")
+def bands():
+    eta = AvoidanceConfig().wake_force_fraction
+    return {(u.name, l.name): band_by_bisection(u, l, eta)
+            for u in (CF, HEAVY) for l in (CF, HEAVY)}
+
+
+# ----- band depth -----
+
+def test_band_depth_matches_quadrature_and_grows_with_thrust(bands):
+    eta = AvoidanceConfig().wake_force_fraction
+    fig = wake_shape.AirframeFigures.of
+    for (un, ln), h_ref in bands.items():
+        u, low = (CF if un == "crazyflie21" else HEAVY), (CF if ln == "crazyflie21" else HEAVY)
+        h = wake_shape.band_depth_m(fig(u), fig(low), eta, DW.spread_sigma)
+        assert h == pytest.approx(h_ref, rel=2e-3)  # the quadrature's grid
+    masses = [0.02, 0.027, 0.04, 0.07, 0.1, 0.25]
+    depth = [wake_shape.band_depth_m(fig(dataclasses.replace(CF, mass_kg=m)), fig(CF), eta,
+                                     DW.spread_sigma) for m in masses]
+    assert np.all(np.diff(depth) > 0.0), depth
+    # thrust ×k at the same geometry: the spread needed grows as sqrt of the flux ratio's
+    # log, so H grows about as sqrt(k) for a small fraction
+    assert depth[-1] / depth[1] > 2.0
+    # a lower threshold reaches deeper; a heavier drone below is pushed less, so its band is
+    # shallower
+    assert wake_shape.band_depth_m(fig(CF), fig(CF), 0.02, DW.spread_sigma) > depth[1]
+    assert bands[("crazyflie21", "heavy")] < bands[("crazyflie21", "crazyflie21")]
+
+
+# ----- geometry: sampled velocities against the exact region -----
+
+def _pair_states(rng, count, frames):
+    """Relative positions near the region, whose order in height cannot swap within τ at the
+    sampled speeds (|y_z| ≥ 0.7 m > τ·1.2 m/s), outside the exact region."""
+    rho = rng.uniform(0.0, 1.2, count)
+    phi = rng.uniform(0.0, 2.0 * math.pi, count)
+    z = rng.choice([-1.0, 1.0], count) * rng.uniform(0.7, 5.0, count)
+    return np.column_stack([rho * np.cos(phi), rho * np.sin(phi), z])
+
+
+def worst_penetration(method, config, frames, rng, states=150, samples=400, eta=None):
+    """The deepest any allowed pair of velocities takes a sampled state into the exact region
+    (of threshold ``eta``, default the config's) within τ (m), over ``states`` pair states
+    with ``samples`` velocity pairs each."""
+    n = 2 * states
+    spacing = 100.0  # pairs far apart: each agent's only neighbour is its partner
+    y = _pair_states(rng, states, frames)
+    fi, fj = frames
+    eta = config.wake_force_fraction if eta is None else eta
+    bands_ = {(u.name, l.name): band_by_bisection(u, l, eta)
+              for u in (fi, fj) for l in (fi, fj)}
+    r_sum = 0.2
+    keep = penetration_m(y, fi, fj, r_sum, bands_) == 0.0
+    p = np.zeros((n, 3))
+    p[0::2, 0] = spacing * np.arange(states)
+    p[1::2] = p[0::2] + y
+    v = rng.uniform(-0.3, 0.3, (n, 3))
+    airframes = [fi, fj] * states
+    rows = method.rows(p, v, config, 0.1, 1, 1e-6, airframes=airframes)
+    nrm, off = rows.normals[:, 0], rows.offsets[:, 0]            # (n, M, 3), (n, M)
+    cand = rng.uniform(-0.6, 0.6, (n, samples, 3))
+    slack = np.einsum("nmd,nsd->nsm", nrm, cand) - off[:, None, :]
+    ok = np.all(np.where(np.isnan(off)[:, None, :], True, slack >= -1e-12), axis=2)
+    both = ok[0::2] & ok[1::2]                                    # (states, samples)
+    w = cand[0::2] - cand[1::2]
+    t = np.linspace(0.0, config.tau_s, 26)[:, None, None, None]
+    traj = y[None, :, None, :] - t * w[None]                      # (T, states, samples, 3)
+    pen = penetration_m(traj, fi, fj, r_sum, bands_).max(axis=0)
+    pen = np.where(both & keep[:, None], pen, 0.0)
+    assert both[keep].mean() > 0.2  # enough allowed velocities to test with
+    return float(pen.max())
+
+
+@pytest.mark.parametrize("frames", [(CF, CF), (CF, HEAVY)], ids=["cf-cf", "cf-heavy"])
+def test_allowed_velocities_stay_out_of_the_region(frames):
+    config = AvoidanceConfig(method="wake")
+    rng = np.random.default_rng([17, 1])
+    assert worst_penetration(WakeAvoidance(), config, frames, rng) <= 1e-6
+
+
+def test_planted_wrong_shapes_are_caught():
+    config = AvoidanceConfig(method="wake")
+    narrow = WakeAvoidance(downwash=DownwashParams(scatter_half_angle_deg=5.0))
+    assert worst_penetration(narrow, config, (CF, CF), np.random.default_rng([17, 2])) > 0.01
+    # rows with a 30 % band, checked against the 5 % region
+    shallow = AvoidanceConfig(method="wake", wake_force_fraction=0.3)
+    assert worst_penetration(WakeAvoidance(), shallow, (CF, CF), np.random.default_rng([17, 3]),
+                             eta=config.wake_force_fraction) > 0.01
+
+
+def test_rows_are_reciprocal():
+    """Both agents' rows of a pair: opposite normals, and corrections n·v − o that add up to
+    the whole excess with one share for the pair, the lower drone's = ``wake_share``."""
+    rng = np.random.default_rng([17, 4])
+    config = AvoidanceConfig(method="wake")
+    for frames in ([CF, CF], [CF, HEAVY]):
+        p = np.array([[0.0, 0.0, 1.0], [0.0, 0.0, 2.2]]) + rng.uniform(-0.3, 0.3, (2, 3))
+        v = rng.uniform(-0.4, 0.4, (2, 3))
+        rows = WAKE.rows(p, v, config, 0.1, 3, 0.05, airframes=frames)
+        n0, n1 = rows.normals[0, :, :3], rows.normals[1, :, :3]
+        assert np.allclose(n0, -n1, atol=1e-12)
+        c0 = np.einsum("kmd,d->km", n0, v[0]) - rows.offsets[0, :, :3]
+        c1 = np.einsum("kmd,d->km", n1, v[1]) - rows.offsets[1, :, :3]
+        big = np.abs(c0 + c1) > 1e-6
+        assert big.any()
+        # agent 0 is the lower: it makes the share s of a correction (excess = −(c0 + c1) > 0)
+        # and takes 1 − s of a margin
+        s = np.where(c0 + c1 < 0.0, config.wake_share, 1.0 - config.wake_share)
+        assert np.allclose((c0 / np.where(big, c0 + c1, 1.0))[big], s[big], atol=1e-9)
+
+
+# ----- flight -----
+
+@pytest.fixture(scope="module")
+def pair_runs():
+    out = {}
+    for method in ("wake", "orca3d"):
+        for seed in (0, 1):
+            sc = bs.load("downwash_pair", {"avoidance.method": method, "duration_s": 12.0,
+                                           "seed": seed})
+            out[method, seed] = bs.simulate(sc).summary
+    return out
+
+
+IMPULSE_BOUND_NS = 0.002   # a tenth of what orca3d's stacking gives on downwash_pair
+LOSS_BOUND_M = 0.05
+
+
+def test_wake_keeps_the_lower_drone_out_of_the_wake(pair_runs):
+    for seed in (0, 1):
+        w, o = pair_runs["wake", seed], pair_runs["orca3d", seed]
+        assert w["downwash_impulse_total_Ns"] < IMPULSE_BOUND_NS, w
+        assert (w["downwash_altitude_loss_max_m"] or 0.0) < LOSS_BOUND_M, w
+        assert w["contacts"] == 0
+        # the baseline that must fail: 3D ORCA stacks them and the lower one sinks
+        assert o["downwash_impulse_total_Ns"] > IMPULSE_BOUND_NS, o
+        assert o["downwash_altitude_loss_max_m"] > LOSS_BOUND_M, o
+
+
+def _crossing_pair(method: str, height_wave_m: float, duration_s: float = 20.0):
+    """Two point masses on crossing_16's figure-eight, started π apart in parameter so that
+    they reach the crossing together, one on each branch (2·height_wave_m apart in height)."""
+    s = math.pi / 2.0 - 0.5
+    return bs.load("crossing_16", {
+        "avoidance.method": method, "duration_s": duration_s, "agents.count": 2,
+        "agents.s0": [s, s + math.pi], "curve.height_wave_m": height_wave_m,
+        "curve.height_m": height_wave_m + 0.5})
+
+
+def test_wake_lets_drones_beyond_the_band_pass_over_each_other():
+    wake = bs.simulate(_crossing_pair("wake", 2.2)).summary
+    flat = bs.simulate(_crossing_pair("orca2d", 2.2)).summary
+    # 4.4 m apart in height at the crossing: beyond two Crazyflies' band (3.4 m at 5 %)
+    h = wake_shape.band_depth_m(*(2 * [wake_shape.AirframeFigures.of(CF)]),
+                                AvoidanceConfig().wake_force_fraction, DW.spread_sigma)
+    assert h < 4.0
+    assert wake["min_horizontal_distance_m"] < 2 * CF.footprint_radius_m
+    assert flat["min_horizontal_distance_m"] > 0.19  # r_i + r_j = 0.2 m, to the solver
+    assert wake["path_error_p95_m"] < 0.7 * flat["path_error_p95_m"]
+
+
+def test_lighter_drone_yields_more():
+    """A light and a heavy agent meeting level at the crossing (height wave 0, no right-hand
+    rule): with the default share the light one is pushed farther from where it would have
+    flown alone (mean distance to the run without avoidance) than the heavy one; with an even
+    share (0.5) both are pushed alike, so the difference is the share's."""
+    name = "wake_light_heavy_test"
+    bs.register_avoidance(name, WakeAvoidance(airframes=[CF, HEAVY]))
+    try:
+        free = bs.simulate(_crossing_pair("none", 0.0, 16.0)).log["positions_m"]
+        pushed = {}
+        for share in (AvoidanceConfig().wake_share, 0.5):
+            sc = _crossing_pair(name, 0.0, 16.0).with_overrides(
+                {"avoidance.right_hand_mps": 0.0, "avoidance.wake_share": share})
+            res = bs.simulate(sc)
+            assert res.summary["min_horizontal_distance_m"] > 0.19
+            pushed[share] = np.linalg.norm(res.log["positions_m"] - free, axis=-1).mean(axis=0)
+    finally:
+        from bullet_swarm import registry
+        registry.AVOIDANCE.unregister(name)
+    light, heavy = pushed[AvoidanceConfig().wake_share]
+    assert light > 1.4 * heavy, pushed
+    assert pushed[0.5][0] == pytest.approx(pushed[0.5][1], rel=0.05), pushed
