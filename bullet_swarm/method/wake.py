@@ -58,12 +58,12 @@ class WakeAvoidance(AvoidanceMethod):
     def __init__(self, airframes=None, downwash=None) -> None:
         self.airframes = airframes
         self.downwash = downwash
+        self._cache: tuple | None = None  # (key, PairGeometry) of the last tick
 
     # ----- per-agent figures -----
     def figures(self, n: int, airframes=None):
-        """Per-agent arrays (n,) of what the geometry needs, from the airframes given here,
-        at construction, or the Crazyflie 2.1: kinds (n,) int, and the distinct airframes'
-        AirframeFigures."""
+        """Each agent's airframe kind (n,) int and the distinct airframes' AirframeFigures,
+        from the airframes given here, at construction, or the Crazyflie 2.1."""
         frames = airframes if airframes is not None else self.airframes
         if frames is None:
             frames = _default_airframe()
@@ -71,13 +71,10 @@ class WakeAvoidance(AvoidanceMethod):
             frames = (frames,) * n
         if len(frames) != n:
             raise ValueError(f"wake: {len(frames)} airframes given for {n} agents")
-        distinct, kinds = [], np.empty(n, dtype=np.int64)
-        for a, frame in enumerate(frames):
-            fig = AirframeFigures.of(frame)
-            if fig not in distinct:
-                distinct.append(fig)
-            kinds[a] = distinct.index(fig)
-        return kinds, distinct
+        index: dict = {}
+        kinds = np.array([index.setdefault(frame, len(index)) for frame in frames],
+                         dtype=np.int64)
+        return kinds, [AirframeFigures.of(frame) for frame in index]
 
     # ----- the interface -----
     def rows(self, positions_m, velocities_mps, config, radius_m, horizon, dt_s, view=None,
@@ -131,10 +128,16 @@ class WakeAvoidance(AvoidanceMethod):
         return AvoidanceRows(normals, offsets, _distinct_per_row(nbrs))
 
     def geometry(self, n: int, config: AvoidanceConfig, radius_m, airframes=None):
-        """The tick's pair geometry (:class:`PairGeometry`) for n agents of these airframes
-        (or the method's) and ORCA radii."""
+        """The pair geometry (:class:`PairGeometry`) of n agents of these airframes (or the
+        method's) and ORCA radii; kept from the last tick while they are the same (the
+        per-agent work is done once a run)."""
         r = pair_radii(radius_m, n)
         radii = np.full(n, r) if np.ndim(r) == 0 else np.asarray(r, dtype=float)
+        frames = airframes if airframes is not None else self.airframes
+        key = (n, config.wake_force_fraction, radii.tobytes(),
+               frames if isinstance(frames, tuple) or frames is None else tuple(frames))
+        if self._cache is not None and self._cache[0] == key:
+            return self._cache[1]
         kinds, distinct = self.figures(n, airframes)
         dw = self.downwash or _default_downwash()
         band = np.array([[wake_shape.band_depth_m(u, l, config.wake_force_fraction,
@@ -142,8 +145,10 @@ class WakeAvoidance(AvoidanceMethod):
                          for u in distinct])
         fig = {name: np.array([getattr(f, name) for f in distinct])[kinds]
                for name in ("tip_radius_m", "rotor_height_m", "mass_kg")}
-        return PairGeometry(band[kinds[:, None], kinds[None, :]], fig["tip_radius_m"],
-                            fig["rotor_height_m"], fig["mass_kg"], radii, dw.scatter_tan)
+        geo = PairGeometry(band, kinds, fig["tip_radius_m"], fig["rotor_height_m"],
+                           fig["mass_kg"], radii, dw.scatter_tan)
+        self._cache = (key, geo)
+        return geo
 
     # ----- neighbours -----
     def neighbours(self, p, geo: "PairGeometry", config: AvoidanceConfig):
@@ -208,12 +213,12 @@ def share(z_i, z_j, mass_i, mass_j, pair_radius_m, wake_share: float):
 
 
 class PairGeometry:
-    """The pairs' figures at one tick: ``band`` (n, n), H of agent u's jet on agent l (m,
-    from the jet, before the floor r_u + r_l); per agent (n,): rotor-tip radius, rotor-plane
-    height, mass, ORCA radius; tan θ of the wake's edge."""
+    """The pairs' figures: ``band`` (K, K), H of an airframe kind's jet on another's (m,
+    from the jet, before the floor r_u + r_l); per agent (n,): airframe kind, rotor-tip
+    radius, rotor-plane height, mass, ORCA radius; tan θ of the wake's edge."""
 
-    def __init__(self, band, tips, heights, mass, radii, scatter_tan) -> None:
-        self.band, self.tips, self.heights = band, tips, heights
+    def __init__(self, band, kinds, tips, heights, mass, radii, scatter_tan) -> None:
+        self.band, self.kinds, self.tips, self.heights = band, kinds, tips, heights
         self.mass, self.radii, self.scatter_tan = mass, radii, scatter_tan
 
     def gap_and_normal(self, y, i, j, piece):
@@ -226,9 +231,9 @@ class PairGeometry:
         r = self.radii[i] + self.radii[j]
         tan = self.scatter_tan
         a_ji, h_ji = wake_shape.pieces(self.tips[j], self.heights[j], self.tips[i],
-                                       self.band[j, i], r, tan)
+                                       self.band[self.kinds[j], self.kinds[i]], r, tan)
         a_ij, h_ij = wake_shape.pieces(self.tips[i], self.heights[i], self.tips[j],
-                                       self.band[i, j], r, tan)
+                                       self.band[self.kinds[i], self.kinds[j]], r, tan)
         cyl, below_j = piece == 0, piece == 1
         sz = np.where(piece == 2, -1.0, 1.0)   # the cone below i measures depth downwards
         zeta = sz * y[..., 2]
