@@ -1,11 +1,18 @@
-"""Benchmark: MPC solve time per agent step for IPOPT and each QP solver in the casadi wheel.
+"""Benchmark: MPC solve time per agent step for IPOPT and each QP solver in the casadi wheel,
+and per swarm tick for DAQP (CasADi's map over the agents) against the batched solver.
 
 Problems are the paper's size (N = 10, 7 neighbours, 8 agents) with realistic data: the states
 of a paper_motion_8 run (orca2d) at every tick of its first ``--seconds``, each agent's field
 reference and ORCA rows rebuilt from them. Prints median / p99 solve time and the largest
 difference of each solver's first input from IPOPT's.
 
-    python bench/mpc_solvers.py [--seconds 30] [--every 4]
+``--swarm NAME`` adds a table for a whole swarm: the states of NAME's first
+``--swarm-seconds`` (flown with the batched solver), every ``--swarm-every``-th tick, each
+tick's problems rebuilt as the loop builds them (reference, right-hand rule, ORCA rows) and
+solved by SwarmMPC with each solver on one thread, interleaved; wall ms per tick (the whole
+SwarmMPC.solve: numbers, solves, checks) and the largest command difference from DAQP.
+
+    python bench/mpc_solvers.py [--seconds 30] [--every 4] [--swarm swarm_1024]
 """
 
 from __future__ import annotations
@@ -20,7 +27,8 @@ import numpy as np
 from bullet_swarm import scenario
 from bullet_swarm import registry
 from bullet_swarm.method.field import horizon_reference
-from bullet_swarm.method.mpc import AgentMPC
+from bullet_swarm.method.avoidance import right_hand_bias
+from bullet_swarm.method.mpc import AgentMPC, SwarmMPC
 from bullet_swarm.sim import loop as sim
 
 # IPOPT first: the others are compared with it.
@@ -46,11 +54,70 @@ def problems(seconds: float, every: int):
     return sc, out
 
 
+def swarm_ticks(name: str, seconds: float, every: int):
+    """(scenario, [(x0, x_ref, normals, offsets, u_prev)]) of every ``every``-th tick of
+    ``name``'s first ``seconds``, flown with the batched solver."""
+    sc = scenario.with_overrides(scenario.load(name), duration_s=seconds)
+    sc = sc.with_overrides({"mpc.solver": "batched"})
+    log = sim.simulate(sc, progress=False).log
+    avoidance = registry.AVOIDANCE.get(sc.avoidance.method)
+    horizon, dt = sc.mpc.N, sc.mpc.T_s
+    lead = dt * np.arange(1, horizon + 1)[:, None]
+    out = []
+    for k in range(1, len(log["t_s"]), every):
+        p, v, t = log["positions_m"][k], log["velocities_mps"][k], log["t_s"][k]
+        ref = horizon_reference(sc.curve, p, t, horizon, dt, sc.field.v_r_mps,
+                                sc.field.k_f_per_m, sc.directions())
+        bias = right_hand_bias(p, ref.here.tangent, sc.avoidance, avoidance.dims)
+        rows = avoidance.rows(p, v, sc.avoidance, sc.agents.radius_m, horizon, dt)
+        x_ref = np.concatenate([ref.positions_m[:, 1:] + bias[:, None, :] * lead,
+                                ref.velocities_mps[:, 1:] + bias[:, None, :]], axis=2)
+        out.append((np.concatenate([p, v], axis=1), x_ref, rows.normals, rows.offsets,
+                    log["commands_mps2"][k - 1]))
+    return sc, out
+
+
+def swarm_table(name: str, seconds: float, every: int) -> None:
+    sc, ticks = swarm_ticks(name, seconds, every)
+    n, dims = sc.agents.count, registry.AVOIDANCE.get(sc.avoidance.method).dims
+    names = ("daqp", "batched")
+    swarms = {s: SwarmMPC(dataclasses.replace(sc.mpc, solver=s), n,
+                          rows=sc.avoidance.max_neighbours, dims=dims) for s in names}
+    times = {s: [] for s in names}
+    diff, fails = 0.0, dict.fromkeys(names, 0)
+    for tick in ticks:
+        got = {}
+        for s in names:  # interleaved, tick by tick
+            t0 = time.perf_counter()
+            got[s] = swarms[s].solve(*tick)
+            times[s].append(time.perf_counter() - t0)
+            fails[s] += int((~got[s].success).sum())
+        diff = max(diff, float(np.abs(got["batched"].u_mps2 - got["daqp"].u_mps2).max()))
+    print(f"\n# {name}: {n} agents, {len(ticks)} ticks of its first {seconds:g} s, "
+          f"one thread, {platform.machine()}, {time.strftime('%Y-%m-%d %H:%M')}")
+    print("| solver | median ms per tick | p90 ms | speed-up vs daqp | failures | "
+          "max |u - u_daqp| m/s² |")
+    print("|---|---:|---:|---:|---:|---:|")
+    base = np.median(times["daqp"])
+    for s in names:
+        t = np.array(times[s]) * 1e3
+        print(f"| {s} | {np.median(t):.2f} | {np.percentile(t, 90):.2f} | "
+              f"{base * 1e3 / np.median(t):.1f}x | {fails[s]} | "
+              f"{0.0 if s == 'daqp' else diff:.1e} |")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--seconds", type=float, default=30.0)
     ap.add_argument("--every", type=int, default=4, help="use every k-th tick")
+    ap.add_argument("--swarm", help="also a whole swarm's ticks (a scenario name)")
+    ap.add_argument("--swarm-seconds", type=float, default=10.0)
+    ap.add_argument("--swarm-every", type=int, default=10)
+    ap.add_argument("--only-swarm", action="store_true", help="skip the per-agent table")
     args = ap.parse_args()
+    if args.swarm and args.only_swarm:
+        swarm_table(args.swarm, args.swarm_seconds, args.swarm_every)
+        return
     sc, probs = problems(args.seconds, args.every)
     dims = registry.AVOIDANCE.get(sc.avoidance.method).dims
     first = {}
@@ -79,6 +146,8 @@ def main() -> None:
         ok = np.all(np.isfinite(first[name]), axis=1)
         diff = np.abs(first[name] - first["ipopt"])[ok].max()
         print(f"| {name} | {med:.3f} | {p99:.3f} | {base / med:.1f}x | {fails} | {slack} | {diff:.1e} |")
+    if args.swarm:
+        swarm_table(args.swarm, args.swarm_seconds, args.swarm_every)
 
 
 if __name__ == "__main__":

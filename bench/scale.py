@@ -7,8 +7,10 @@ process of its own (so that the peak memory is its own). It prints the milliseco
 tick of each part of the loop: the neighbour search (timed inside the loop), the field
 reference, the ORCA rows (the avoidance phase less the neighbour search: rows and right-hand
 rule), the MPC, the physics (the model's phase less the particles), the air particles (the
-downwash's CPU time) and the log (the rest of the tick); then the whole loop's real-time
-factor, the setup time and the peak resident memory, and draws a log-log plot.
+downwash's CPU time) and the log (the rest of the tick); then the real-time factors of the
+loop (the ticks after the first: simulated time over their wall time, the phases' sum) and of
+the whole run (setup and the summary's metrics included), the setup time and the peak
+resident memory, and draws a log-log plot.
 
 ``--against TREE`` runs every size also with another source tree's bullet_swarm (e.g. a
 snapshot of HEAD: ``git archive HEAD | tar -x -C /tmp/base``), with ``--against-solver``,
@@ -35,6 +37,7 @@ from pathlib import Path
 SIZES = (8, 16, 32, 64, 128, 256, 512, 1024)
 #: The columns: ms per tick of each part, in the order of a tick.
 PARTS = ("neighbours", "field", "orca_rows", "mpc", "physics", "particles", "log")
+PHASES = ("field", "avoidance", "mpc", "model", "log")  # the loop's timed phases (sim/loop.py)
 ARC_PER_AGENT_M = 0.295  # swarm_1024's: 302 m of coil for 1024 agents
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -84,10 +87,11 @@ def one(n: int, model: str, seconds: float, solver: str) -> dict:
              "orca_rows": phase["avoidance"] - neighbours, "mpc": phase["mpc"],
              "physics": phase["model"] - particles, "particles": particles,
              "log": phase["log"]}
-    loop_s = r.wall_time_s - r.summary["setup_time_s"]
+    loop_s = sum(r.summary["phase_time_s"][k] for k in PHASES)
     return {"n": n, "ticks": ticks, "setup_s": r.summary["setup_time_s"],
             "coil_radius_m": curve.radius_m,
-            "loop_rtf": (sc.duration_s - sc.mpc.T_s) / loop_s, "ms_per_tick": parts,
+            "loop_rtf": (ticks - 1) * sc.mpc.T_s / loop_s, "ms_per_tick": parts,
+            "run_rtf": sc.duration_s / r.wall_time_s,
             "solver_failures": r.summary["solver_failures"],
             "peak_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0}
 
@@ -111,6 +115,7 @@ def median_row(rows: list[dict]) -> dict:
             "ms_per_tick": {k: med(r["ms_per_tick"][k] for r in rows) for k in PARTS},
             "total": med(sum(r["ms_per_tick"][k] for k in PARTS) for r in rows),
             "loop_rtf": med(r["loop_rtf"] for r in rows),
+            "run_rtf": med(r["run_rtf"] for r in rows),
             "setup_s": med(r["setup_s"] for r in rows),
             "peak_rss_mib": max(r["peak_rss_mib"] for r in rows),
             "solver_failures": max(r["solver_failures"] for r in rows)}
@@ -119,7 +124,8 @@ def median_row(rows: list[dict]) -> dict:
 def print_row(label: str, row: dict) -> None:
     ms = row["ms_per_tick"]
     print(f"| {row['n']} | {label} | " + " | ".join(f"{ms[k]:.2f}" for k in PARTS)
-          + f" | {row['total']:.2f} | {row['loop_rtf']:.2f}x | {row['setup_s']:.1f} | "
+          + f" | {row['total']:.2f} | {row['loop_rtf']:.2f}x | {row['run_rtf']:.2f}x | "
+          f"{row['setup_s']:.1f} | "
           f"{row['peak_rss_mib']:.0f} | {row['solver_failures']} |", flush=True)
 
 
@@ -141,14 +147,15 @@ def main() -> None:
     trees = [("ours", ROOT, args.solver)]
     if args.against:
         trees.append(("against", args.against.resolve(), args.against_solver))
-    print(f"# {platform.machine()}, {os.cpu_count()} CPUs, {time.strftime('%Y-%m-%d %H:%M')}, "
-          f"{args.model}, orca2d, {args.seconds:g} s simulated per size, medians of "
-          f"{args.repeats} interleaved runs; ms per control tick (50 ms)")
+    print(f"# {platform.machine()}, {os.cpu_count()} CPUs (load average "
+          f"{os.getloadavg()[0]:.1f}), {time.strftime('%Y-%m-%d %H:%M')}, {args.model}, orca2d, "
+          f"{args.seconds:g} s simulated per size, medians of {args.repeats} interleaved runs; "
+          f"ms per control tick (50 ms)")
     for label, tree, solver in trees:
         print(f"# {label}: {tree}, mpc.solver = {solver}")
     print("| agents | tree | " + " | ".join(PARTS) + " | total | loop real-time factor | "
-          "setup s | peak RSS MiB | solver failures |")
-    print("|---:|---|" + "---:|" * (len(PARTS) + 5))
+          "whole run | setup s | peak RSS MiB | solver failures |")
+    print("|---:|---|" + "---:|" * (len(PARTS) + 6))
     results: dict[str, list[dict]] = {label: [] for label, _, _ in trees}
     for n in args.sizes:
         runs: dict[str, list[dict]] = {label: [] for label, _, _ in trees}
@@ -164,6 +171,7 @@ def main() -> None:
                 row = median_row(runs[label])
                 results[label].append(row)
                 print_row(label, row)
+    print(f"# load average at the end: {os.getloadavg()[0]:.1f}")
     if args.plot and results["ours"]:
         plot(results, args.plot, args.model, args.solver, args.against_solver)
 

@@ -4,7 +4,9 @@ This module owns the optimisation problem: the condensed double-integrator predi
 cost, the input and velocity bounds, and the softened ORCA rows. It knows nothing of the field,
 of neighbours' geometry or of PyBullet: it receives numbers (measured state, reference, ORCA
 normals and offsets, previous input) and returns an acceleration command. :class:`AgentMPC`
-is one agent's problem; :class:`SwarmMPC` solves every agent's own problem in one call.
+is one agent's problem; :class:`SwarmMPC` solves every agent's own problem in one call: through
+CasADi's map, or (solver kind ``batched``) through bullet_swarm/method/qp.py, which solves
+them all in compiled code on the Hessian they share.
 
 Decision vector z = [u(0..N−1) (3N, m/s²), σ (one slack per step, N, m/s)], with
 
@@ -25,6 +27,7 @@ whenever the ORCA set is feasible, so slack appears only when it must.
 from __future__ import annotations
 
 import time
+import warnings
 from dataclasses import dataclass
 
 import casadi as ca
@@ -40,7 +43,8 @@ SLACK_ACTIVE_MPS = 1e-4  # a slack above this counts as an activation (solver to
 # some solvers (PIQP) warn on every solve about rows bounded by ±inf on both sides.
 INACTIVE_ROW_LOWER = -1e3
 FEASIBILITY_TOL = 1e-5  # constraint violation (m/s, m/s²) above which a solve counts as failed
-_WARNED: set[str] = set()
+_WARNED: set[str] = set()  # why the batched solver could not be used, said once per process
+
 
 @dataclass
 class MPCResult:
@@ -169,7 +173,6 @@ class AgentMPC:
         except (ValueError, RuntimeError) as err:
             if str(err) not in _WARNED:
                 _WARNED.add(str(err))
-                import warnings
                 warnings.warn(f"mpc.solver = {self.config.solver!r}: {err}; solving with "
                               f"{self.solver.plugin} through CasADi", RuntimeWarning,
                               stacklevel=3)
