@@ -2,19 +2,20 @@
 §3.6; issue 17).
 
 This module owns the method's rows and its neighbour choice; the region itself is
-bullet_swarm/method/wake_shape.py. For each pair it keeps the lower drone out of a frustum
-below the upper one: as deep as the upper drone's jet pushes the lower one with at least
+bullet_swarm/method/wake_shape.py. For each pair it keeps the lower drone out of a region below
+the upper one: as deep as the upper drone's jet pushes the lower one with at least
 ``avoidance.wake_force_fraction`` of its weight (the band), as wide as the wake's edge plus the
 lower drone's rotor tips (the cone), never narrower than r_i + r_j. Below the band drones may
-stack freely; above and beside each other they keep r_i + r_j.
+stack freely; beside each other they keep r_i + r_j.
 
-The rows (3D, on v_x, v_y, v_z): at each horizon step k, from the positions propagated at
-constant velocity (as orca2d/orca3d, docs/method.md §3.5), y = p_j − p_i; q, the point of the
-pair's frustum closest to y, and m, the outward unit normal there. The half-space
-{y' : m·(y' − q) ≥ 0} holds no point of the (convex) frustum, and the relative position stays in
-it for t ∈ [0, τ] when m·(v_i − v_j) ≤ gap/τ (gap = |y − q|; inside the frustum, gap < 0 and
-T_s replaces τ, as RVO2 does). Agent i takes the share λ_ij of the correction and agent j the
-share λ_ji = 1 − λ_ij: the row of i is (−m)·v ≥ −m·v_i + λ_ij·(m·w₀ − gap/τ), w₀ = v_i − v_j.
+The rows (3D, on v_x, v_y, v_z): the region is the union of three convex pieces
+(:data:`PIECES`). At each horizon step k, from the positions propagated at constant velocity
+(docs/method.md §3.5), y = p_j − p_i; for a piece, q is its point closest to y and m the
+outward unit normal there. The half-space {y' : m·(y' − q) ≤ 0} holds the piece, and the
+relative position stays out of it for t ∈ [0, τ] when m·(v_i − v_j) ≤ g/τ (g = |y − q|;
+inside the piece g < 0, and for the bodies' overlap T_s replaces τ, as RVO2 does). Agent i takes the share λ_ij of a
+correction and j the rest: the row of i is (−m)·v ≥ −m·v_i + λ·(m·w₀ − g/τ), w₀ = v_i − v_j,
+with λ = λ_ij when the excess is positive and 1 − λ_ij when it is a margin (:func:`share`).
 
 Airframes: each agent's (CrazyflieParams) through :class:`WakeAvoidance` (``airframes`` at
 construction, or the ``airframes`` keyword of :meth:`WakeAvoidance.rows`); the registered
@@ -28,10 +29,9 @@ from functools import lru_cache
 import numpy as np
 
 from bullet_swarm.config import AvoidanceConfig
-from bullet_swarm.method.avoidance import (AvoidanceMethod, AvoidanceRows, NeighbourView,
-                                           pair_radii)
-from bullet_swarm.method.neighbours import pairs_within
 from bullet_swarm.method import wake_shape
+from bullet_swarm.method.avoidance import AvoidanceMethod, AvoidanceRows, NeighbourView, pair_radii
+from bullet_swarm.method.neighbours import pairs_within
 from bullet_swarm.method.wake_shape import AirframeFigures
 
 
@@ -117,7 +117,12 @@ class WakeAvoidance(AvoidanceMethod):
         w0 = (v[:, None, :] - vj)[:, :, None, :]
         gap, m = geo.gap_and_normal(y, ii[..., None], idx[..., None], piece[..., None])
         gap = gap - inflation[..., None]
-        bound = gap / np.where(gap < 0.0, dt_s, config.tau_s)
+        # inside a piece: the bodies (the cylinder, within r_i + r_j in height) are asked to
+        # part within one period, as RVO2 does; a drone inside a wake's cone or below the
+        # other in the cylinder is not in contact and is asked to leave within τ
+        r_pair = geo.radii[:, None] + geo.radii[idx]
+        bodies = (piece == 0)[..., None] & (np.abs(y[..., 2]) < r_pair[..., None])
+        bound = gap / np.where((gap < 0.0) & bodies, dt_s, config.tau_s)
         excess = np.einsum("...d,...d->...", m, w0) - bound
         own = np.einsum("...d,...d->...", m, v[:, None, None, :])
         # a correction (excess > 0) is shared λ : 1 − λ, a margin (excess < 0) 1 − λ : λ, so
@@ -151,7 +156,7 @@ class WakeAvoidance(AvoidanceMethod):
         return geo
 
     # ----- neighbours -----
-    def neighbours(self, p, geo: "PairGeometry", config: AvoidanceConfig):
+    def neighbours(self, p, geo: PairGeometry, config: AvoidanceConfig):
         """Each agent's rows: (neighbour, piece) slots, (n, max_neighbours) each, −1 where
         empty. The candidates are the agents within ``neighbour_radius_m`` horizontally (a
         wake is vertical: a drone far below but close horizontally matters), each with the
@@ -160,7 +165,7 @@ class WakeAvoidance(AvoidanceMethod):
         i, j, _ = pairs_within(p[:, :2], config.neighbour_radius_m)
         return self._slots(len(p), np.r_[i, j], np.r_[j, i], p, None, geo, config)
 
-    def view_neighbours(self, p, view: NeighbourView, geo: "PairGeometry",
+    def view_neighbours(self, p, view: NeighbourView, geo: PairGeometry,
                         config: AvoidanceConfig):
         """:meth:`neighbours` on what each agent knows (dense, O(n²), as the view)."""
         gap_h = view.positions_m[..., :2] - p[:, None, :2]
