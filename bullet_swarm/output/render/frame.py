@@ -115,19 +115,32 @@ def _splat_px(img: np.ndarray, base_xy: np.ndarray, rgb: np.ndarray, size_px: in
         return
     h, w = img.shape[:2]
     col = np.asarray(rgb)
-    if alpha >= 1.0 and len(base_xy) > 64:
-        key = base_xy[:, 1] * (w + 2 * size_px + 1) + (base_xy[:, 0] + size_px)
+    pad = size_px + 1
+    if col.ndim == 1 and len(base_xy) > 64:
+        # One colour: which dot paints a pixel does not matter, nor how many (a pixel is
+        # blended once): one dot per pixel, found on a mask (no sort).
+        x, y = base_xy[:, 0], base_xy[:, 1]
+        near = (x > -pad) & (x < w + pad) & (y > -pad) & (y < h + pad)
+        mask = np.zeros((h + 2 * pad) * (w + 2 * pad), bool)
+        mask[(y[near] + pad) * (w + 2 * pad) + x[near] + pad] = True
+        key = np.flatnonzero(mask)
+        base_xy = np.column_stack([key % (w + 2 * pad) - pad, key // (w + 2 * pad) - pad])
+    elif alpha >= 1.0 and len(base_xy) > 64:
+        key = base_xy[:, 1] * (w + 2 * pad) + (base_xy[:, 0] + pad)
         _, first = np.unique(key[::-1], return_index=True)
         last = np.sort(len(key) - 1 - first)
         if len(last) < len(key):
-            base_xy = base_xy[last]
-            col = col[last] if col.ndim == 2 else col
+            base_xy, col = base_xy[last], col[last]
     rgb = col
     pix, ok = _brush_pixels(base_xy, w, h, size_px)
     ok = ok.ravel()
     idx = pix.ravel()[ok]
     col = np.asarray(rgb, float)
     flat = _flat(img)
+    if col.ndim == 1 and alpha < 1.0 and len(idx) > 64:
+        mask = np.zeros(h * w, bool)                # each pixel blended once, once computed
+        mask[idx] = True
+        idx = np.flatnonzero(mask)
     if col.ndim == 2:                     # a colour per dot: each pixel takes its dot's
         dot = np.repeat(np.arange(len(col)), pix.shape[1])[ok]
         if alpha >= 1.0:
