@@ -60,7 +60,7 @@ def jet_push_N(upper, lower, depth_m: float) -> float:
     return upper.weight_N * flux_fraction_quadrature(sigma, lower.footprint_radius_m)
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def band_by_bisection(upper, lower, eta: float) -> float:
     """The depth where :func:`jet_push_N` falls to η of the lower drone's weight (to 0.1 mm)."""
     lo, hi = 0.0, 30.0
@@ -273,3 +273,51 @@ def test_lighter_drone_yields_more():
     light, heavy = pushed[AvoidanceConfig().wake_share]
     assert light > 1.4 * heavy, pushed
     assert pushed[0.5][0] == pytest.approx(pushed[0.5][1], rel=0.05), pushed
+
+
+def test_view_of_the_true_state_gives_the_same_rows():
+    """The sensing layer's view (bullet_swarm/sense) holding the true state, no growth and even
+    responsibility gives the rows of the true state; a neighbour marked non-responsive
+    (responsibility 1) leaves the whole correction and the whole margin to the agent."""
+    from bullet_swarm.method.avoidance import NeighbourView
+    rng = np.random.default_rng([17, 5])
+    n = 6
+    p = rng.uniform(-0.6, 0.6, (n, 3)) + [0.0, 0.0, 1.5]
+    v = rng.uniform(-0.3, 0.3, (n, 3))
+    config = AvoidanceConfig(method="wake", max_neighbours=4)
+    known = ~np.eye(n, dtype=bool)
+    view = NeighbourView(np.broadcast_to(p, (n, n, 3)).copy(),
+                         np.broadcast_to(v, (n, n, 3)).copy(), known,
+                         np.where(known, 0.0, np.inf), np.zeros((n, n)), np.full((n, n), 0.5))
+    plain = WAKE.rows(p, v, config, 0.1, 4, 0.05)
+    seen = WAKE.rows(p, v, config, 0.1, 4, 0.05, view=view)
+    assert np.array_equal(np.isnan(plain.offsets), np.isnan(seen.offsets))
+    assert np.allclose(np.nan_to_num(plain.offsets), np.nan_to_num(seen.offsets), atol=1e-12)
+    assert np.allclose(plain.normals, seen.normals, atol=1e-12)
+    # agent 0 treats everyone as non-responsive: its correction is the whole excess
+    resp = np.full((n, n), 0.5)
+    resp[0] = 1.0
+    full = WAKE.rows(p, v, config, 0.1, 4, 0.05,
+                     view=dataclasses.replace(view, responsibility=resp))
+    others = WAKE.rows(p, v, config, 0.1, 4, 0.05)
+    nb = full.offsets[0]
+    used = ~np.isnan(nb)
+    c_full = np.einsum("kmd,d->km", full.normals[0], v[0]) - nb
+    c_even = np.einsum("kmd,d->km", others.normals[0], v[0]) - others.offsets[0]
+    # the whole excess is −(c_i + c_j) of the even rows; with full responsibility c_i alone
+    j = np.where(used, np.broadcast_to(
+        WAKE.neighbours(p, WAKE.geometry(n, config, 0.1), config)[0][0], nb.shape), -1)
+    assert used.any()
+    checked = 0
+    for k, m_ in zip(*np.nonzero(used)):
+        jj = j[k, m_]
+        # the same piece from j's side: the slot of j holding agent 0 with the opposite normal
+        match = [s for s in range(config.max_neighbours)
+                 if np.allclose(others.normals[jj, k, s], -others.normals[0, k, m_], atol=1e-12)]
+        if not match:
+            continue  # j kept other pieces in its slots
+        c_j = np.einsum("d,d->", others.normals[jj, k, match[0]], v[jj]) - \
+            others.offsets[jj, k, match[0]]
+        assert c_full[k, m_] == pytest.approx(c_even[k, m_] + c_j, abs=1e-9)
+        checked += 1
+    assert checked >= 4
