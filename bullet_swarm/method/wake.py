@@ -163,7 +163,14 @@ class WakeAvoidance(AvoidanceMethod):
         pair's three pieces (:data:`PIECES`); an agent keeps the ``max_neighbours`` pieces its
         relative position is closest to now (smallest gap), ties by neighbour then piece."""
         i, j, _ = pairs_within(p[:, :2], config.neighbour_radius_m)
-        return self._slots(len(p), np.r_[i, j], np.r_[j, i], p, None, geo, config)
+        k = len(PIECES)
+        i, j = np.repeat(i, k), np.repeat(j, k)
+        piece = np.tile(np.arange(k), len(i) // k)
+        gap, _ = geo.gap_and_normal(p[j] - p[i], i, j, piece)
+        # seen from j the pair has the same gaps, the cones' labels swapped (1 <-> 2)
+        mirror = np.array([0, 2, 1])[piece]
+        return _pack(len(p), np.r_[i, j], np.r_[j, i], np.r_[piece, mirror], np.r_[gap, gap],
+                     config.max_neighbours)
 
     def view_neighbours(self, p, view: NeighbourView, geo: PairGeometry,
                         config: AvoidanceConfig):
@@ -178,19 +185,23 @@ class WakeAvoidance(AvoidanceMethod):
         k = len(PIECES)
         i, j = np.repeat(i, k), np.repeat(j, k)
         piece = np.tile(np.arange(k), len(i) // k)
-        pj = p[j] if view is None else view.positions_m[i, j]
-        gap, _ = geo.gap_and_normal(pj - p[i], i, j, piece)
-        m = config.max_neighbours
-        nbrs, pieces_ = np.full((n, m), -1, dtype=np.int64), np.zeros((n, m), dtype=np.int64)
-        if len(i) == 0:
-            return nbrs, pieces_
-        order = np.lexsort((piece, j, gap, i))
-        i, j, piece = i[order], j[order], piece[order]
-        rank = np.arange(len(i)) - np.searchsorted(i, np.arange(n))[i]
-        keep = rank < m
-        nbrs[i[keep], rank[keep]] = j[keep]
-        pieces_[i[keep], rank[keep]] = piece[keep]
+        gap, _ = geo.gap_and_normal(view.positions_m[i, j] - p[i], i, j, piece)
+        return _pack(n, i, j, piece, gap, config.max_neighbours)
+
+
+def _pack(n: int, i, j, piece, gap, m: int):
+    """Agent i's m (neighbour j, piece) candidates with the smallest gaps, ties by neighbour
+    then piece: (n, m) neighbours (−1 where empty) and (n, m) pieces."""
+    nbrs, pieces_ = np.full((n, m), -1, dtype=np.int64), np.zeros((n, m), dtype=np.int64)
+    if len(i) == 0:
         return nbrs, pieces_
+    order = np.lexsort((piece, j, gap, i))
+    i, j, piece = i[order], j[order], piece[order]
+    rank = np.arange(len(i)) - np.searchsorted(i, np.arange(n))[i]
+    keep = rank < m
+    nbrs[i[keep], rank[keep]] = j[keep]
+    pieces_[i[keep], rank[keep]] = piece[keep]
+    return nbrs, pieces_
 
 
 #: The convex pieces of a pair's forbidden region, in y = p_j − p_i: the cylinder

@@ -36,6 +36,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+
 @dataclass(frozen=True)
 class AirframeFigures:
     """The figures of one airframe the wake's geometry needs (SI), taken from its public
@@ -50,7 +51,7 @@ class AirframeFigures:
     mass_kg: float
 
     @classmethod
-    def of(cls, airframe) -> "AirframeFigures":
+    def of(cls, airframe) -> AirframeFigures:
         """From a CrazyflieParams (or any object with its public figures)."""
         return cls(weight_N=airframe.weight_N, tip_radius_m=airframe.footprint_radius_m,
                    source_sigma_m=math.sqrt(airframe.arm_m ** 2 / 2.0
@@ -114,27 +115,30 @@ def frustum_gap(rho_m, zeta_m, c0_m, slope, lo_m, hi_m):
     c0, s, lo, hi = (np.asarray(a, dtype=float) for a in (c0_m, slope, lo_m, hi_m))
     norm = np.sqrt(1.0 + s * s)
     lat_rho, lat_zeta = 1.0 / norm, -s / norm  # outward normal of the side
-    signed_lat = (rho - c0 - s * (zeta - lo)) / norm
-    inside = (signed_lat <= 0.0) & (zeta >= lo) & (zeta <= hi)
-    # inside: the nearest face (0 top, 1 side, 2 bottom)
-    d_in = np.stack([zeta - lo, -signed_lat, hi - zeta])
-    face_in = np.argmin(d_in, axis=0)
-    gap_in = -np.min(d_in, axis=0)
-    # outside: the nearest point on each face segment
+    above = zeta - lo                           # ≥ 0 below the top face
+    signed_lat = (rho - c0 - s * above) / norm
+    below = zeta - hi                           # ≥ 0 below the bottom face
+    inside = (signed_lat <= 0.0) & (above >= 0.0) & (below <= 0.0)
+    # inside: the nearest face (top, side or bottom) and minus its distance
+    top_in = (above <= -signed_lat) & (above <= -below)
+    bot_in = ~top_in & (-below < -signed_lat)
+    gap_in = -np.where(top_in, above, np.where(bot_in, -below, -signed_lat))
+    # outside: the nearest point on each face (segments)
     c_hi = c0 + s * (hi - lo)
-    t = np.clip(((rho - c0) * s + (zeta - lo)) / (1.0 + s * s), 0.0, hi - lo)
-    cand = ((rho - np.clip(rho, 0.0, c0), zeta - lo),             # top
-            (rho - (c0 + s * t), zeta - (lo + t)),                # side
-            (rho - np.clip(rho, 0.0, c_hi), zeta - hi))           # bottom
-    dist = np.stack([np.hypot(a, b) for a, b in cand])
-    face_out = np.argmin(dist, axis=0)
-    d_out = np.min(dist, axis=0)
-    dr = np.choose(face_out, [a for a, _ in cand])
-    dz = np.choose(face_out, [b for _, b in cand])
-    face = np.where(inside, face_in, face_out)
+    t = np.clip((rho - c0) * s + above, 0.0, (hi - lo) * (1.0 + s * s)) / (1.0 + s * s)
+    dr_l, dz_l = rho - (c0 + s * t), above - t
+    dr_t = np.maximum(rho - c0, 0.0)
+    dr_b = np.maximum(rho - c_hi, 0.0)
+    d_l, d_t, d_b = np.hypot(dr_l, dz_l), np.hypot(dr_t, above), np.hypot(dr_b, below)
+    use_t = (d_t <= d_l) & (d_t <= d_b)
+    use_b = ~use_t & (d_b < d_l)
+    d_out = np.where(use_t, d_t, np.where(use_b, d_b, d_l))
+    dr = np.where(use_t, dr_t, np.where(use_b, dr_b, dr_l))
+    dz = np.where(use_t, above, np.where(use_b, below, dz_l))
     # the faces' own normals, for inside points and points on the boundary
-    own_rho = np.choose(face, [np.zeros_like(lat_rho), lat_rho, np.zeros_like(lat_rho)])
-    own_zeta = np.choose(face, [-np.ones_like(lat_zeta), lat_zeta, np.ones_like(lat_zeta)])
+    top, bot = np.where(inside, top_in, use_t), np.where(inside, bot_in, use_b)
+    own_rho = np.where(top | bot, 0.0, lat_rho)
+    own_zeta = np.where(top, -1.0, np.where(bot, 1.0, lat_zeta))
     ok = ~inside & (d_out > 1e-12)
     safe = np.where(ok, d_out, 1.0)
     n_rho = np.where(ok, dr / safe, own_rho)
