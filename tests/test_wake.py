@@ -321,3 +321,24 @@ def test_view_of_the_true_state_gives_the_same_rows():
         assert c_full[k, m_] == pytest.approx(c_even[k, m_] + c_j, abs=1e-9)
         checked += 1
     assert checked >= 4
+
+
+def test_degenerate_states_give_unit_normals():
+    """Coincident agents, agents on one vertical, agents at rest: every used row has a finite
+    unit normal and a finite offset, every empty slot a zero normal and NaN."""
+    rng = np.random.default_rng([17, 6])
+    config = AvoidanceConfig(method="wake")
+    for trial in range(60):
+        n = int(rng.integers(2, 7))
+        p = rng.uniform(-0.5, 0.5, (n, 3)) * rng.choice([0.0, 1e-9, 1.0, 3.0], 3)
+        if trial % 3 == 0:
+            p[1] = p[0]
+        if trial % 3 == 1:
+            p[1, :2] = p[0, :2]
+        v = rng.uniform(-0.5, 0.5, (n, 3)) * rng.choice([0.0, 1.0])
+        rows = WAKE.rows(p, v, config, 0.1, 3, 0.05)
+        used = ~np.isnan(rows.offsets)
+        length = np.linalg.norm(rows.normals, axis=-1)
+        assert np.all(np.isfinite(rows.normals))
+        assert np.allclose(length[used], 1.0) and np.all(length[~used] == 0.0)
+        assert used.any()
