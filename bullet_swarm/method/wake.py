@@ -79,6 +79,9 @@ class WakeAvoidance(AvoidanceMethod):
     # ----- the interface -----
     def rows(self, positions_m, velocities_mps, config, radius_m, horizon, dt_s, view=None,
              airframes=None):
+        """:meth:`AvoidanceMethod.rows` on (v_x, v_y, v_z): slot m of agent i holds one piece
+        of one neighbour's region (:meth:`neighbours`). ``airframes``: one CrazyflieParams
+        or one per agent for this call (default: the method's)."""
         n = len(positions_m)
         m_slots = config.max_neighbours
         normals = np.zeros((n, horizon, m_slots, 3))
