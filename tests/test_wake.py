@@ -342,3 +342,21 @@ def test_degenerate_states_give_unit_normals():
         assert np.all(np.isfinite(rows.normals))
         assert np.allclose(length[used], 1.0) and np.all(length[~used] == 0.0)
         assert used.any()
+
+
+def test_for_scenario_reads_the_fleet():
+    """``for_scenario`` binds the scenario's airframes and jet: mixed_6's quad250s cast a
+    deeper band on a Crazyflie than a Crazyflie does, and a wider scattering cone in
+    ``[downwash]`` widens the cone."""
+    sc = bs.load("mixed_6", {"avoidance.method": "wake"})
+    bound = WAKE.for_scenario(sc)
+    names = [a.name for a in sc.airframes()]
+    q, c = names.index("quad250"), names.index("crazyflie21")
+    geo = bound.geometry(len(names), sc.avoidance, 0.1)
+    assert geo.band[geo.kinds[q], geo.kinds[c]] > 2.0 * geo.band[geo.kinds[c], geo.kinds[c]]
+    wide = WAKE.for_scenario(sc.with_overrides({"downwash.scatter_half_angle_deg": 15.0}))
+    y = np.array([[0.45, 0.0, 1.5]])  # 1.5 m below, 0.45 m aside: outside 10°, inside 15°
+    gap = [min(float(g.geometry(len(names), sc.avoidance, 0.1).gap_and_normal(
+        y, c, names.index("crazyflie21", c + 1), k)[0][0]) for k in range(3))
+        for g in (bound, wide)]
+    assert gap[0] > 0.0 > gap[1]

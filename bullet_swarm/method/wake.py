@@ -60,6 +60,12 @@ class WakeAvoidance(AvoidanceMethod):
         self.downwash = downwash
         self._cache: tuple | None = None  # (key, PairGeometry) of the last tick
 
+    def for_scenario(self, sc) -> WakeAvoidance:
+        """This method for a scenario's fleet: its agents' airframes (``Scenario.airframes()``,
+        ``agents.airframe``) and its ``[downwash]`` jet constants. The run loop does not call
+        it yet (it passes radii only; docs/method.md §3.6, "Limits")."""
+        return WakeAvoidance(airframes=tuple(sc.airframes()), downwash=sc.downwash)
+
     # ----- per-agent figures -----
     def figures(self, n: int, airframes=None):
         """Each agent's airframe kind (n,) int and the distinct airframes' AirframeFigures,
