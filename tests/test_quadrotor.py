@@ -693,7 +693,8 @@ def test_the_declared_capabilities_are_what_each_fleet_offers(world):
     from bullet_swarm.physics.downwash.system import ParticleSystem
     point_mass, quadrotor = make_fleets(world)
     assert point_mass.capabilities == Capabilities()
-    assert quadrotor.capabilities == Capabilities(attitude=True, rotors=True, force_sources=True)
+    assert quadrotor.capabilities == Capabilities(attitude=True, rotors=True, force_sources=True,
+                                                  rotor_faults=True)
     for fleet in (point_mass, quadrotor):
         n, caps = fleet.n, fleet.capabilities
         assert n == 3 and len(fleet.body_ids) == n
@@ -732,6 +733,11 @@ def test_the_declared_capabilities_are_what_each_fleet_offers(world):
     row = quadrotor.log_row()
     np.testing.assert_array_equal(row["attitude_xyzw"], quadrotor.attitude_xyzw())
     np.testing.assert_array_equal(row["rotor_thrusts_N"], quadrotor.rotor_thrusts_N())
+    # rotor_faults: a failed rotor gives no thrust from the next step on, the others do
+    quadrotor.fail_rotor(1, 2)
+    quadrotor.step(np.zeros((3, 3)), DT_S)
+    thrust = quadrotor.rotor_thrusts_N()
+    assert thrust[1, 2] == 0.0 and np.all(np.delete(thrust.ravel(), 1 * 4 + 2) > 0.0)
 
 
 def test_a_source_is_added_once(world):

@@ -7,7 +7,10 @@ and the built-in methods, registered in :data:`bullet_swarm.registry.AVOIDANCE`:
 For ORCA it owns the neighbour selection (nearest within a radius, measured horizontally for
 the 2D method since its cylinders are infinitely tall) and the packing of the half-planes into
 fixed-size arrays. It works on the measured state of all agents at one tick (every agent sees
-the same snapshot: distributed MPC with broadcast states, as in the paper; docs/method.md §3).
+the same snapshot: distributed MPC with broadcast states, as in the paper; docs/method.md §3),
+or, when the scenario's sensing, messages or faults are on, on what each agent knows of the
+others (:class:`NeighbourView`, built by bullet_swarm/sense; docs/method.md §8.8). Radii are
+one number or one per agent (a pair's radius r_i + r_j, plus the view's growth).
 """
 
 from __future__ import annotations

@@ -185,6 +185,11 @@ def simulate(sc: Scenario, *, progress: bool = True,
             colors = agent_colors(n)
             fleet = registry.MODELS.get(sc.model).make(world, sc, colors)
             particles = make_particles(sc, world, fleet)
+            if any(f.kind == "rotor_loss" for f in sc.faults) and \
+                    not fleet.capabilities.rotor_faults:
+                raise ValueError(f"model {sc.model!r} cannot lose a rotor (its fleet's "
+                                 "capabilities.rotor_faults is False): remove the rotor_loss "
+                                 "faults or use model = 'quadrotor'")
             sources = [particles] if particles is not None else []
             extra = dict(fleet.log_fields())
             for source in sources:
