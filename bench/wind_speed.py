@@ -4,8 +4,10 @@ it), the two interleaved (A, B, A, B, ...) in one session, medians.
 
     python bench/wind_speed.py [--seconds 30] [--repeat 3] [--wind 1.0] [--w20 1.0]
 
-Prints a Markdown table: real-time factor (setup included), the loop's ms per control tick and
-the downwash's CPU time per simulated second, for each side, and the ratio.
+Prints a Markdown table: real-time factor (setup included), the loop's ms per control tick, the
+MPC's and the model's (physics, inner loop, force sources: the drag and the particles) ms per
+tick, and the downwash's CPU time per simulated second, for each side, and the ratios. The
+wind also changes the flight (the swarm drifts downwind), so the MPC's work differs too.
 """
 
 from __future__ import annotations
@@ -23,8 +25,11 @@ def one(sc) -> dict:
     r = sim.simulate(sc, progress=False)
     s = r.summary
     loop = r.wall_time_s - s["setup_time_s"]
-    return {"rtf": s["real_time_factor"], "tick_ms": 1e3 * loop / (s["ticks"] - 1),
-            "downwash_ms_per_s": 1e3 * s["phase_time_s"]["downwash_cpu"] / sc.duration_s}
+    row = {"rtf": s["real_time_factor"], "tick_ms": 1e3 * loop / (s["ticks"] - 1),
+           "downwash_ms_per_s": 1e3 * s["phase_time_s"]["downwash_cpu"] / sc.duration_s}
+    for phase in ("mpc", "model"):
+        row[phase] = 1e3 * s["phase_time_s"][phase] / s["ticks"]
+    return row
 
 
 def main() -> None:
@@ -49,17 +54,18 @@ def main() -> None:
     print(f"# {platform.machine()}, {time.strftime('%Y-%m-%d')}, {base.name} "
           f"({base.agents.count} quadrotors + particles), {args.seconds:g} s simulated, "
           f"{args.repeat} interleaved runs each, medians")
-    print("| air | real-time factor | loop: ms per control tick | downwash CPU ms per "
-          "simulated s |")
-    print("|---|---:|---:|---:|")
+    print("| air | real-time factor | loop: ms per control tick | MPC ms per tick | model "
+          "(physics, sources) ms per tick | downwash CPU ms per simulated s |")
+    print("|---|---:|---:|---:|---:|---:|")
     med = {name: {k: statistics.median(r[k] for r in rs) for k in rs[0]}
            for name, rs in runs.items()}
     for name, m in med.items():
-        print(f"| {name} | {m['rtf']:.2f}x | {m['tick_ms']:.2f} | "
-              f"{m['downwash_ms_per_s']:.0f} |")
+        print(f"| {name} | {m['rtf']:.2f}x | {m['tick_ms']:.2f} | {m['mpc']:.2f} | "
+              f"{m['model']:.2f} | {m['downwash_ms_per_s']:.0f} |")
     (a, ma), (b, mb) = med.items()
     print(f"| ratio (wind / still) | {mb['rtf'] / ma['rtf']:.3f} | "
-          f"{mb['tick_ms'] / ma['tick_ms']:.3f} | "
+          f"{mb['tick_ms'] / ma['tick_ms']:.3f} | {mb['mpc'] / ma['mpc']:.3f} | "
+          f"{mb['model'] / ma['model']:.3f} | "
           f"{mb['downwash_ms_per_s'] / ma['downwash_ms_per_s']:.3f} |")
 
 

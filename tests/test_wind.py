@@ -106,6 +106,37 @@ def test_a_free_drone_is_blown_downwind_at_the_drag_time_constant():
     assert np.abs(speeds[0.0][:2]).max() < 1e-3
 
 
+def test_the_compiled_drag_computes_what_the_numpy_formula_does():
+    """WindDrag's compiled function (and CasADi's virtual machine) against drag_numpy, for
+    random attitudes, velocities, rotor speeds and mixed coefficients: 1e-12 relative. Swapping
+    k_xy and k_z (a plausible slip) is told apart."""
+    from bullet_swarm.models.base import StepState
+    from bullet_swarm.physics.wind import WindDrag, drag_numpy
+    rng = np.random.default_rng(4)
+    n = 6
+    raw = np.zeros((n, 13))
+    q = rng.normal(size=(n, 4))
+    raw[:, 3:7] = q / np.linalg.norm(q, axis=1)[:, None]
+    raw[:, 7:10] = rng.normal(0.0, 1.0, (n, 3))
+    state = StepState(raw)
+    air = Wind(WindConfig(enabled=True, mean_mps=(1.0, -0.5, 0.0), turbulence_w20_mps=2.0),
+               1, 1 / HZ)
+    k_xy, k_z = rng.uniform(5e-7, 1e-5, n), rng.uniform(5e-7, 1e-5, n)
+
+    class Rotors:
+        rpm = rng.uniform(5000.0, 20000.0, (n, 4))
+
+        def rotor_speeds_rpm(self):
+            return self.rpm.copy()
+
+    want = drag_numpy(state, Rotors.rpm, air.velocity_mps(77), np.column_stack([k_xy, k_xy, k_z]))
+    for compiled in (True, False):
+        got = WindDrag(air, k_xy, k_z, compiled=compiled).wrench(Rotors(), 77, state)[0]
+        np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-18)
+    swapped = WindDrag(air, k_z, k_xy).wrench(Rotors(), 77, state)[0]
+    assert not np.allclose(swapped, want, rtol=1e-3)
+
+
 # ----- the wake carried by the wind -----
 
 class Pin:

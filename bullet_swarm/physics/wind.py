@@ -244,10 +244,42 @@ class Wind:
         """D(t) = ∫₀ᵗ W (shape of ``t_s`` + (3,)), m: piecewise linear, exact for W held per
         step; times before 0 give 0."""
         t = np.maximum(np.asarray(t_s, dtype=float), 0.0)
-        k = np.floor(t / self.dt_s).astype(np.int64)
+        k = (t * (1.0 / self.dt_s)).astype(np.int64)            # the step each time falls in
         self._ensure(int(k.max(initial=0)) + 1)
-        into = (t - k * self.dt_s)[..., None]
-        return self._displacement[k] + self._velocity[k] * into
+        into = t - k * self.dt_s
+        return self._d[k] + self._w[k] * into[..., None]
+
+    def displacement_at_step_m(self, step_index: int) -> np.ndarray:
+        """D (3,) at the start of physics step ``step_index`` (a view: do not change it)."""
+        self._ensure(step_index)
+        return self._d[step_index]
+
+
+def drag_numpy(state: StepState, rpm: np.ndarray, wind_mps: np.ndarray,
+               k_xyz: np.ndarray) -> np.ndarray:
+    """The drag forces (n, 3), world frame, in numpy (the reference of the compiled
+    :class:`WindDrag`): F = −R diag(k) Rᵀ (v − W)·Σ|ω_i|, ``k_xyz`` (n, 3) = (k_xy, k_xy, k_z),
+    ``rpm`` (n, 4)."""
+    from bullet_swarm.models.quadrotor.control import quat_to_rotmat
+    rot = quat_to_rotmat(state.quaternions_xyzw)                      # (n, 3, 3) body → world
+    relative = state.velocities_mps - wind_mps
+    omega_sum = rpm.sum(axis=1) * RAD_PER_S_PER_RPM
+    body = np.einsum("nji,nj->ni", rot, relative)                     # Rᵀ (v − W)
+    body *= -k_xyz * omega_sum[:, None]
+    return np.einsum("nij,nj->ni", rot, body)
+
+
+def _drone_drag():
+    """One drone's drag as a CasADi SX function (state (13), rpm (4), wind (3), k (3)) →
+    force (3), world frame: :func:`drag_numpy`'s formula, the kernel's rotation polynomial."""
+    import casadi as ca
+    from bullet_swarm.models.quadrotor.kernel import STATE_SIZE, rotation_sx
+    state, rpm = ca.SX.sym("state", STATE_SIZE), ca.SX.sym("rpm", 4)
+    wind, k = ca.SX.sym("wind", 3), ca.SX.sym("k", 3)
+    rot = rotation_sx(state)
+    body = -(k * (rot.T @ (state[7:10] - wind))) * (ca.sum1(rpm) * RAD_PER_S_PER_RPM)
+    return ca.Function("drone_drag", [state, rpm, wind, k], [rot @ body],
+                       ["state", "rpm", "wind", "k"], ["force_N"])
 
 
 class WindDrag:
@@ -257,26 +289,40 @@ class WindDrag:
     linear rotor-drag model identified for the Crazyflie (coefficients per airframe in
     bullet_swarm/models/quadrotor/params.py, with their source). ``drag_xy`` and ``drag_z``
     (n,) are each drone's k_xy and k_z, N/(m/s)/(rad/s).
+
+    Evaluated by one compiled CasADi function mapped over the fleet (bound to numpy buffers,
+    as the inner loop, kernel.py): a few µs a physics step where numpy's dozen small calls
+    cost ~35 µs. ``compiled=False``, or no C compiler: CasADi's virtual machine, the same
+    numbers; :func:`drag_numpy` is the reference the tests compare it with.
     """
 
     moves_bodies = False
 
-    def __init__(self, wind: Wind, drag_xy: Sequence[float], drag_z: Sequence[float]) -> None:
+    def __init__(self, wind: Wind, drag_xy: Sequence[float], drag_z: Sequence[float],
+                 compiled: bool = True) -> None:
+        from bullet_swarm import compiled as build
+        from bullet_swarm.models.quadrotor.kernel import STATE_SIZE
         self.wind = wind
-        self._k = np.column_stack([drag_xy, drag_xy, drag_z]).astype(float)   # (n, 3)
-        # (imported here: the quadrotor package imports this module)
-        from bullet_swarm.models.quadrotor.control import quat_to_rotmat
-        self._rotmat = quat_to_rotmat
+        k = np.column_stack([drag_xy, drag_xy, drag_z]).astype(float)      # (n, 3)
+        n = len(k)
+        self._k = k
+        self._state = np.zeros((n, STATE_SIZE))
+        self._rpm = np.zeros((n, 4))
+        self._wind = np.zeros((n, 3))
+        self._force = np.zeros((n, 3))
+        self._no_torque = np.zeros((n, 3))
+        self._function = build.jit(_drone_drag(), compiled).map(n)
+        self._buffer, self._evaluate = build.bind(
+            self._function, (self._state, self._rpm, self._wind, self._k), (self._force,))
 
     def wrench(self, fleet, step_index: int, state: StepState) -> Wrench:
-        """This step's drag (world frame forces (n, 3), zero torques)."""
-        rot = self._rotmat(state.quaternions_xyzw)                  # (n, 3, 3) body → world
-        relative = state.velocities_mps - self.wind.velocity_mps(step_index)
-        omega_sum = fleet.rotor_speeds_rpm().sum(axis=1) * RAD_PER_S_PER_RPM
-        body = np.einsum("nji,nj->ni", rot, relative)                 # Rᵀ (v − W)
-        body *= -self._k * omega_sum[:, None]
-        force = np.einsum("nij,nj->ni", rot, body)
-        return force, np.zeros_like(force)
+        """This step's drag (world frame forces (n, 3), zero torques: arrays of this source,
+        overwritten at the next call)."""
+        self._state[...] = state.raw
+        self._rpm[...] = fleet.rotor_speeds_rpm()
+        self._wind[...] = self.wind.velocity_mps(step_index)
+        self._evaluate()
+        return self._force, self._no_torque
 
     def log_fields(self) -> LogFields:
         """None: the fleet logs the wind (``wind_mps``)."""

@@ -98,7 +98,7 @@ def _drone_setpoint(controller: GeometricController) -> ca.Function:
                        ["accel_mps2", "yaw_rad"], ["setpoint"])
 
 
-def _rotation(state: ca.SX) -> ca.SX:
+def rotation_sx(state: ca.SX) -> ca.SX:
     """R (body → world) from the quaternion of a state (13): the same polynomial as
     control._quat_basis (exact for a unit quaternion)."""
     x, y, z, w = (state[3 + k] for k in range(4))
@@ -114,7 +114,7 @@ def _drone_external() -> ca.Function:
     state = ca.SX.sym("state", STATE_SIZE)
     force, torque = ca.SX.sym("force_N", 3), ca.SX.sym("torque_Nm", 3)
     external = ca.SX.sym("external", 6)
-    rot_t = _rotation(state).T
+    rot_t = rotation_sx(state).T
     return ca.Function("drone_external", [state, force, torque, external],
                        [force + rot_t @ external[:3], torque + rot_t @ external[3:]],
                        ["state", "force_N", "torque_Nm", "external"],
@@ -127,7 +127,7 @@ def _drone_step(controller: GeometricController, dt_s: float) -> ca.Function:
     state = ca.SX.sym("state", STATE_SIZE)
     setpoint = ca.SX.sym("setpoint", SETPOINT_SIZE)
     rpm = ca.SX.sym("rpm", 4)
-    rot = _rotation(state)
+    rot = rotation_sx(state)
     omega = rot.T @ state[10:13]                                     # body frame
     force_sp = setpoint[:3]
     desired = ca.reshape(setpoint[3:], 3, 3).T                       # row-major → R_d

@@ -228,7 +228,8 @@ class ParticleSystem:
         # formula with the drone's velocity taken relative to the air.
         centres, radius, air = pos, self._cull_radius, self._air
         if air is not None:
-            drift = air.displacement_m(np.array([t_start, t_end]))
+            drift = (air.displacement_at_step_m(step_index),
+                     air.displacement_at_step_m(step_index + steps))
             centres = pos - drift[0]
             moved = drift[1] - drift[0]
             radius = radius + math.sqrt(float(moved @ moved))
