@@ -74,10 +74,9 @@ class Broadcast:
             _, t_s, p, v, coop, reach = self.queue.popleft()
             self.stamp_s[reach] = t_s
             self.heard_s[reach] = t_s_now
-            rows, cols = np.nonzero(reach)
-            self.p_m[rows, cols] = p[cols]
-            self.v_mps[rows, cols] = v[cols]
-            self.cooperative[rows, cols] = coop[cols]
+            np.copyto(self.p_m, p[None, :, :], where=reach[..., None])
+            np.copyto(self.v_mps, v[None, :, :], where=reach[..., None])
+            np.copyto(self.cooperative, coop[None, :], where=reach)
             self.received += reach.sum(axis=1)
 
     def believed(self, t_s: float):
