@@ -142,6 +142,45 @@ def test_the_grouped_inner_loop_computes_what_one_airframe_does(world):
     assert not np.allclose(mixed.rpm[0], mixed.rpm[1], rtol=0.1)    # the airframes differ
 
 
+def _rotor_loss(world, airframes, agent, hold_s=1.0, after_s=1.0):
+    """Each drone, 3 m apart, held at its start by the tests' PD loop; after ``hold_s`` drone
+    ``agent`` loses rotor 0. Returns the fleet, the command times (s, from the fault) and the
+    positions after each command (steps, n, 3), relative to the starts."""
+    start = np.array([[3.0 * i, 0.0, 1.0] for i in range(len(airframes))])
+    fleet = QuadrotorFleet(world, start, agent_colors(len(airframes)), list(airframes))
+    hold, steps = int(round(hold_s / 0.05)), int(round((hold_s + after_s) / 0.05))
+    track = []
+    for k in range(steps):
+        if k == hold:
+            fleet.fail_rotor(agent, 0)
+        pos, vel = fleet.state()
+        fleet.step(6.0 * (start - pos) - 4.0 * vel, 0.05)
+        track.append(fleet.state()[0] - start)
+    return fleet, 0.05 * (np.arange(steps) + 1 - hold), np.array(track)
+
+
+def test_a_quad250_that_loses_a_rotor_in_a_mixed_fleet_falls_on_its_own_constants(world):
+    """A Crazyflie and a quad250 in one fleet; the quad250 (drone 1) loses rotor 0. It falls
+    to 20 cm in one to two free-fall times, its lost rotor giving no thrust, while the
+    Crazyflie beside it (the baseline: no fault) holds its height within 1 cm. Its fall is the
+    one of a quad250 alone losing the same rotor (the uniform fleet's path, 1e-6 m). The
+    Crazyflie's constants on the quad250's rotor (the first drone's airframe) would remove
+    1/19 of that rotor's thrust (k_f scales as λ⁴): it would sink by about 2 cm, not fall."""
+    fleet, t_s, track = _rotor_loss(world, [CF, QUAD250], agent=1)
+    z_m = 1.0 + track[:, :, 2]
+    low = 0.2
+    first_low = t_s[np.argmax(z_m[:, 1] < low)]
+    free_fall_s = math.sqrt(2 * (1.0 - low) / 9.81)
+    assert (z_m[:, 1] < low).any() and free_fall_s <= first_low <= 2 * free_fall_s, first_low
+    thrust = fleet.rotor_thrusts_N()
+    assert thrust[1, 0] == 0.0 and (thrust[1, 1:] > 0).all()
+    assert np.abs(z_m[:, 0] - 1.0).max() < 0.01                    # the Crazyflie: no fall
+    np.testing.assert_allclose(thrust[0].sum(), CF.weight_N, rtol=0.01)
+    with World(physics_hz=HZ) as other:
+        _, _, alone = _rotor_loss(other, [QUAD250], agent=0)
+    np.testing.assert_allclose(track[:, 1], alone[:, 0], rtol=0, atol=1e-6)
+
+
 # ----- scenario: airframes, ORCA radii, starts -----
 
 def test_each_agent_gets_its_airframe_and_an_orca_radius_scaled_by_its_footprint():

@@ -197,6 +197,9 @@ class QuadrotorFleet:
             self._kernel = GroupedStep([GeometricController(kind, gains) for kind in kinds],
                                        groups, self.dt_s, hover)
             self._thrust_coeff = np.array([[a.thrust_coeff_N_per_rpm2] for a in airframes])
+            # each airframe kind with its drones' indices (a failed rotor's share is its own)
+            self._kind_rows = [(kind, np.asarray(g, dtype=np.int64))
+                               for kind, g in zip(kinds, groups)]
         self.yaw_sp_rad = np.zeros(n)
         self._sources: list[ForceSource] = []
         self.step_index = 0
@@ -309,10 +312,17 @@ class QuadrotorFleet:
     def _remove_failed_rotors(self, rpm: np.ndarray, force: np.ndarray,
                               torque: np.ndarray) -> None:
         """Subtract the failed rotors' share from the rotors' body-frame wrench (in place):
-        thrust along body z and r × T ẑ plus the drag reaction, as rotors.body_torques_Nm."""
+        thrust along body z and r × T ẑ plus the drag reaction, as rotors.body_torques_Nm,
+        each drone with its own airframe's constants (one call per airframe kind)."""
         lost = rpm * (1.0 - self._rotor_alive)
-        force[:, 2] -= rotor_thrusts_N(lost, self.airframe).sum(axis=1)
-        torque -= body_torques_Nm(lost, self.airframe)
+        if self._uniform:
+            force[:, 2] -= rotor_thrusts_N(lost, self.airframe).sum(axis=1)
+            torque -= body_torques_Nm(lost, self.airframe)
+            return
+        for kind, rows in self._kind_rows:
+            lost_k = lost[rows]
+            force[rows, 2] -= rotor_thrusts_N(lost_k, kind).sum(axis=1)
+            torque[rows] -= body_torques_Nm(lost_k, kind)
 
     # ----- log -----
     def log_fields(self) -> LogFields:
