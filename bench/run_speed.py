@@ -1,6 +1,7 @@
 """Benchmark: real-time factor (simulated s per wall s) of whole runs, and of hovering fleets.
 
-    python bench/run_speed.py [--seconds S] [--scenario paper_motion_8] [--replay [--repeat K]]
+    python bench/run_speed.py [--seconds S] [--scenario paper_motion_8] [--replay] [--disturbed]
+                              [--repeat K]
 
 Rows: the scenario (its whole duration unless --seconds) with the point-mass model, the
 quadrotor model without and with air particles (MPC, field, ORCA, physics, downwash; no
@@ -13,11 +14,24 @@ tick); "loop" leaves the setup out.
 keeps for re-rendering, bullet_swarm.output.replay: poses per tick, particles at the video's
 frame ticks), ``--repeat`` times each, interleaved, medians; then its cost (the loop's wall
 time and the run's CPU time, with it over without) and the file's size per simulated second.
+
+``--disturbed`` (issue 12's benchmark: the 8-drone particle scenario with every disturbance on
+stays >= 8x real time): the particle row without disturbances and with all of them at once,
+``--repeat`` times each, interleaved, medians, and their ratio, which holds better than either
+figure on a shared machine (the load average is printed before and after). The disturbances
+are the packaged scenarios' own, read from them: faults_8's sensing noise (1 cm), messages
+(20 Hz, 100 ms late, 20 % lost, conservative ORCA radius) and full responsibility towards a
+non-responsive drone; windy_pair's wind (1 m/s steady, Dryden turbulence W20 = 1 m/s: drag on
+every drone, the particles carried downwind); one fault, faults_8's rotor loss (drone 2 loses
+rotor 0, falls and crashes), at half the simulated time. Also the phases' ms per control tick
+(the loop's timers: field, avoidance, MPC, model = physics with its force sources, log) and
+the simulated seconds per CPU second of the whole run (less sensitive to the machine's load).
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import platform
 import sys
 import time
@@ -38,12 +52,16 @@ def main() -> None:
                     help="simulated seconds per run (default: the scenario's duration)")
     ap.add_argument("--replay", action="store_true",
                     help="the particle row also with the replay log's recorder, and its cost")
+    ap.add_argument("--disturbed", action="store_true",
+                    help="the particle row also with every disturbance on (noise, messages, "
+                         "wind, a rotor loss), interleaved with the row without, and the ratio")
     ap.add_argument("--repeat", type=int, default=3,
-                    help="runs of each particle row with --replay (medians)")
+                    help="runs of each particle row with --replay or --disturbed (medians)")
     args = ap.parse_args()
     base = scenario.load(args.scenario)
     seconds = base.duration_s if args.seconds is None else args.seconds
-    print(f"# {platform.machine()}, {time.strftime('%Y-%m-%d')}, {seconds:g} s simulated each")
+    print(f"# {platform.machine()}, {os.cpu_count()} CPUs, {time.strftime('%Y-%m-%d %H:%M')}, "
+          f"{seconds:g} s simulated each, load average {_load()}")
     print("| run | model | real-time factor | wall s (setup) | loop: real-time factor | "
           "loop: ms per control tick |")
     print("|---|---|---:|---:|---:|---:|")
@@ -64,6 +82,78 @@ def main() -> None:
         rtf = real_time_factor(n, sim_s=min(seconds, 5.0))
         print(f"| {n} drones hovering (physics + inner loop, 240 Hz) | quadrotor | {rtf:.2f}x | "
               "- | - | - |")
+    if args.disturbed:
+        disturbed_rows(base, seconds, args.repeat)
+
+
+def _load() -> str:
+    """The 1, 5 and 15 min load averages."""
+    return " / ".join(f"{x:.1f}" for x in os.getloadavg())
+
+
+def with_disturbances(sc):
+    """``sc`` with every disturbance of issue 12 on, each at the level of the packaged scenario
+    that shows it: faults_8's [sensing], [comms] and [response], windy_pair's [wind], and
+    faults_8's rotor loss alone, moved to half of ``sc``'s duration if later."""
+    faulty = scenario.to_dict(scenario.load("faults_8"))
+    windy = scenario.to_dict(scenario.load("windy_pair"))
+    changes = {f"{section}.{key}": value for section in ("sensing", "comms", "response")
+               for key, value in faulty[section].items()}
+    changes.update({f"wind.{key}": value for key, value in windy["wind"].items()})
+    fault = dict(next(f for f in faulty["faults"] if f["kind"] == "rotor_loss"))
+    fault["time_s"] = min(fault["time_s"], sc.duration_s / 2)
+    fault["agent"] = min(fault["agent"], sc.agents.count - 1)
+    changes["faults"] = [fault]
+    return sc.with_overrides(changes)
+
+
+def disturbed_rows(base, seconds: float, repeat: int) -> None:
+    """The quadrotor + particles row without and with every disturbance, interleaved."""
+    import numpy as np
+
+    plain = scenario.with_overrides(base, model="quadrotor", duration_s=seconds,
+                                    **{"video.enabled": False, "downwash.enabled": True})
+    sides = {"quadrotor + particles": plain,
+             "quadrotor + particles + noise, messages, wind, rotor loss":
+                 with_disturbances(plain)}
+    runs: dict[str, list[dict]] = {name: [] for name in sides}
+    load_before = _load()
+    print("\n| run | model | real-time factor | wall s (setup) | loop: real-time factor | "
+          "loop: ms per control tick | simulated s per CPU s |")
+    print("|---|---|---:|---:|---:|---:|---:|")
+    for _ in range(max(1, repeat)):
+        for name, sc in sides.items():
+            c0 = time.process_time()
+            r = sim.simulate(sc, progress=False)
+            cpu_s = time.process_time() - c0
+            s = r.summary
+            loop = r.wall_time_s - s["setup_time_s"]
+            run = {"rtf": s["real_time_factor"], "cpu_rtf": sc.duration_s / cpu_s,
+                   "wall": r.wall_time_s,
+                   "setup": s["setup_time_s"], "loop_rtf": (sc.duration_s - sc.mpc.T_s) / loop,
+                   "tick_ms": 1e3 * loop / (s["ticks"] - 1)}
+            run.update({f"{phase}_ms": 1e3 * t / s["ticks"]
+                        for phase, t in s["phase_time_s"].items() if phase != "downwash_cpu"})
+            run["crashed"] = len(s.get("crashed") or [])   # (a key only with faults)
+            runs[name].append(run)
+    med = {name: {k: float(np.median([r[k] for r in rs])) for k in rs[0]}
+           for name, rs in runs.items()}
+    for name, m in med.items():
+        print(f"| {plain.name} (median of {len(runs[name])}) | {name} | {m['rtf']:.2f}x | "
+              f"{m['wall']:.1f} ({m['setup']:.1f}) | {m['loop_rtf']:.2f}x | "
+              f"{m['tick_ms']:.2f} | {m['cpu_rtf']:.2f}x |")
+    (_, a), (_, b) = med.items()
+    print(f"\ndisturbed / undisturbed (medians of {max(1, repeat)} interleaved runs each; load "
+          f"average {load_before} before, {_load()} after): real-time factor "
+          f"{b['rtf'] / a['rtf']:.3f}, loop real-time factor {b['loop_rtf'] / a['loop_rtf']:.3f}, "
+          f"simulated s per CPU s {b['cpu_rtf'] / a['cpu_rtf']:.3f}; crashed drones "
+          f"{a['crashed']:.0f} / {b['crashed']:.0f}")
+    phases = [k for k in a if k.endswith("_ms") and k != "tick_ms"]
+    print("\n| ms per control tick | " + " | ".join(k[:-3] for k in phases) + " |")
+    print("|---|" + "---:|" * len(phases))
+    for name, m in med.items():
+        print(f"| {name} | " + " | ".join(f"{m[k]:.2f}" for k in phases) + " |")
+    print("| ratio | " + " | ".join(f"{b[k] / a[k]:.2f}" for k in phases) + " |")
 
 
 def replay_rows(base, seconds: float, repeat: int) -> None:
