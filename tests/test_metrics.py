@@ -120,6 +120,29 @@ def test_overlap_time_minimum_and_gap_from_a_hand_built_scene(dense):
     assert np.flatnonzero(jam[:, 2]).tolist() == [12, 13, 14, 15, 16, 30]
 
 
+@pytest.mark.parametrize("dense", [True, False])
+def test_mixed_airframes_overlap_below_the_sum_of_their_two_footprints(dense):
+    """Agents 0, 1 small (footprint 0.0628 m), agent 2 large (0.132 m). The two small ones
+    pass 0.15 m apart (over 2 x 0.0628 = 0.1256 m: no overlap), then the large one passes
+    0.15 m from agent 0 (under 0.0628 + 0.132 = 0.1948 m: overlap), for 5 ticks each. With
+    one radius for all (the largest), both passes would count: the per-pair threshold is what
+    tells them apart."""
+    radii = np.array([R_FP, R_FP, 0.132])
+    pos = np.zeros((20, 3, 3))
+    pos[:, :, 2] = [1.0, 2.0, 3.0]
+    pos[:, 1, 0], pos[:, 2, 0] = 5.0, -5.0            # far apart in x ...
+    pos[2:7, 1, 0] = 0.15                             # ... except agent 1, ticks 2-6
+    pos[10:15, 2, 0] = 0.15                           # ... and agent 2, ticks 10-14
+    t = DT * np.arange(len(pos))
+    got, _ = metrics.pair_metrics(t, pos, radii, DT, dense=dense)
+    assert got["vertical_overlap_time_s"] == pytest.approx(5 * DT)
+    assert got["overlap_threshold_m"] == pytest.approx(2 * 0.132)
+    widest, _ = metrics.pair_metrics(t, pos, 0.132, DT, dense=dense)
+    assert widest["vertical_overlap_time_s"] == pytest.approx(10 * DT)   # the baseline
+    assert np.flatnonzero(metrics.overlap_mask(pos, radii).any(axis=1)).tolist() == \
+        list(range(10, 15))
+
+
 def test_summary_carries_the_pair_metrics():
     pos, want = overlap_scene()
     s = metrics.summarise(make_log(pos), R_FP, DT)

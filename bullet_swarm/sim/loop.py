@@ -148,6 +148,10 @@ def simulate(sc: Scenario, *, progress: bool = True,
     direction = sc.directions()
     avoidance = registry.AVOIDANCE.get(sc.avoidance.method)
     dims, slots = avoidance.dims, sc.avoidance.max_neighbours
+    radii_m = sc.agent_radii_m  # one number, or one per agent for mixed airframes
+    # the overlap threshold of a pair is the sum of its footprint radii (one per airframe)
+    footprint_m = (sc.footprint_radius_m if np.isscalar(radii_m)
+                   else sc.footprint_radii_m())
     # What the controllers know: the true state, or (noise, messages, faults) the sensing
     # and communication layer's perception (bullet_swarm/sense).
     layer = sense.SenseLayer(sc) if sense.needed(sc) else None
@@ -220,12 +224,12 @@ def simulate(sc: Scenario, *, progress: bool = True,
                     c1 = clock()
                     if seen is None:
                         bias = right_hand_bias(p, here.tangent, sc.avoidance, dims)
-                        rows = avoidance.rows(p, v, sc.avoidance, sc.agents.radius_m,
+                        rows = avoidance.rows(p, v, sc.avoidance, radii_m,
                                               horizon, dt)
                     else:
                         bias = right_hand_bias(pc, here.tangent, sc.avoidance, dims,
                                                view=seen.view)
-                        rows = avoidance.rows(pc, vc, sc.avoidance, sc.agents.radius_m,
+                        rows = avoidance.rows(pc, vc, sc.avoidance, radii_m,
                                               horizon, dt, view=seen.view)
                     _check_rows(rows, sc.avoidance.method, n, horizon, slots, dims)
                     if seen is not None:
@@ -287,7 +291,7 @@ def simulate(sc: Scenario, *, progress: bool = True,
     except KeyboardInterrupt as exc:
         interrupted, stopped_by = True, signals.signal_name(exc)
     arrays = log.arrays()
-    summary = metrics.summarise(arrays, sc.footprint_radius_m, dt,
+    summary = metrics.summarise(arrays, footprint_m, dt,
                                 exclude_crashed=bool(sc.faults))
     summary["downwash"] = particles is not None
     summary["interrupted"] = interrupted
@@ -295,7 +299,7 @@ def simulate(sc: Scenario, *, progress: bool = True,
     summary["contacts"] = len(contacts)  # (tick, pair) samples in contact
     summary["collision_pairs"] = sorted({(int(i), int(j)) for _, i, j in contacts})
     if sc.faults:
-        summary["faults"] = metrics.fault_metrics(arrays, sc.faults, sc.footprint_radius_m,
+        summary["faults"] = metrics.fault_metrics(arrays, sc.faults, footprint_m,
                                                   dt, contacts)
     if layer is not None:
         summary.update(layer.summary())

@@ -46,11 +46,22 @@ def min_horizontal_distance(positions_m: np.ndarray) -> float:
     return float(np.linalg.norm(p - p[nearest], axis=-1).min())
 
 
-def overlap_mask(positions_m: np.ndarray, footprint_radius_m: float) -> np.ndarray:
+def pair_thresholds(footprint_radius_m, i: np.ndarray, j: np.ndarray):
+    """The overlap threshold of pairs (i, j), m: the sum of their footprint radii. One
+    number for a fleet of one airframe (``footprint_radius_m`` a float), else per pair
+    (``footprint_radius_m`` (n,), one radius per agent: mixed airframes)."""
+    if np.ndim(footprint_radius_m) == 0:
+        return 2.0 * footprint_radius_m
+    f = np.asarray(footprint_radius_m, float)
+    return f[i] + f[j]
+
+
+def overlap_mask(positions_m: np.ndarray, footprint_radius_m) -> np.ndarray:
     """(T, P) True where a pair's horizontal distance is below the sum of footprint radii,
-    i.e. one drone's rotor discs are (partly) above the other's: vertical overlap."""
-    h, _, _ = pair_distances(positions_m)
-    return h < 2.0 * footprint_radius_m
+    i.e. one drone's rotor discs are (partly) above the other's: vertical overlap.
+    ``footprint_radius_m``: one radius, or one per agent (n,)."""
+    h, _, pairs = pair_distances(positions_m)
+    return h < pair_thresholds(footprint_radius_m, pairs[:, 0], pairs[:, 1])
 
 
 def path_following(t_s: np.ndarray, curve_distance_m: np.ndarray,
@@ -148,7 +159,7 @@ def _dense_pair_metrics(t_s, pos, footprint_radius_m):
     """The pair metrics from every pair at every tick: (metrics, jam (T, n))."""
     h, full, pairs = pair_distances(pos)
     k = np.unravel_index(np.argmin(h), h.shape)
-    overlap = h < 2.0 * footprint_radius_m
+    overlap = h < pair_thresholds(footprint_radius_m, pairs[:, 0], pairs[:, 1])
     vertical_gap = np.abs(pos[:, pairs[:, 0], 2] - pos[:, pairs[:, 1], 2])
     jam = jam_mask(h, pairs, pos.shape[1])
     return {
@@ -156,7 +167,7 @@ def _dense_pair_metrics(t_s, pos, footprint_radius_m):
         "min_horizontal_distance_m": float(h.min()),
         "min_horizontal_distance_at_s": float(t_s[k[0]]),
         "min_horizontal_distance_pair": [int(x) for x in pairs[k[1]]],
-        "overlap_threshold_m": 2.0 * footprint_radius_m,
+        "overlap_threshold_m": float(2.0 * np.max(footprint_radius_m)),
         "vertical_overlap_time_s": int(overlap.any(axis=1).sum()),
         "vertical_overlap_pair_time_s": int(overlap.sum()),
         "max_vertical_gap_in_overlap_m": float(vertical_gap[overlap].max())
@@ -173,13 +184,17 @@ def _sparse_pair_metrics(t_s, pos, footprint_radius_m):
     jam = np.zeros((ticks, n), dtype=bool)
     overlap_ticks = overlap_pairs = 0
     gap = None
-    threshold = 2.0 * footprint_radius_m
+    threshold = float(2.0 * np.max(footprint_radius_m))  # the widest pair's
+    per_pair = np.ndim(footprint_radius_m) > 0
     for k in range(ticks):
         p = pos[k]
         for axes, out in ((slice(0, 2), h_min), (slice(0, 3), d_min)):
             nearest = nearest_within(p[:, axes], 1, np.inf)[:, 0]
             out[k] = np.linalg.norm(p[:, axes] - p[nearest, axes], axis=-1).min()
-        i, j, _ = pairs_within(p[:, :2], threshold)
+        i, j, d = pairs_within(p[:, :2], threshold)
+        if per_pair:
+            keep = d < pair_thresholds(footprint_radius_m, i, j)
+            i, j = i[keep], j[keep]
         if len(i):
             overlap_ticks += 1
             overlap_pairs += len(i)
@@ -201,12 +216,13 @@ def _sparse_pair_metrics(t_s, pos, footprint_radius_m):
     }, jam
 
 
-def pair_metrics(t_s: np.ndarray, positions_m: np.ndarray, footprint_radius_m: float,
+def pair_metrics(t_s: np.ndarray, positions_m: np.ndarray, footprint_radius_m,
                  dt_s: float, dense: bool | None = None) -> tuple[dict, np.ndarray]:
     """Distances between agents over a run, and who was in a jam: (metrics, jam (T, n)).
 
     Minimum 3D and horizontal distance (and when, and which pair), the vertical-overlap time
-    (ticks with some pair horizontally closer than twice the footprint radius, times dt) and
+    (ticks with some pair horizontally closer than the sum of their footprint radii,
+    ``footprint_radius_m``: one number, or (n,) one per agent; times dt) and
     its pair-time, the largest height gap seen in an overlap; ``jam`` marks agents with a
     neighbour within JAM_RANGE_M horizontally. ``dense`` None chooses by size
     (DENSE_PAIR_LIMIT); both ways give the same numbers (tested)."""
@@ -263,7 +279,7 @@ def crashes(t_s: np.ndarray, crashed: np.ndarray) -> list:
             for a in np.nonzero(crashed.any(axis=0))[0]]
 
 
-def fault_metrics(log: dict, faults, footprint_radius_m: float, dt_s: float,
+def fault_metrics(log: dict, faults, footprint_radius_m, dt_s: float,
                   contacts: list) -> list:
     """For each fault (bullet_swarm/sense/config.py FaultEvent), measured on the affected
     drone a from the fault's tick on: the minimum horizontal distance between a and any
@@ -301,7 +317,8 @@ def fault_metrics(log: dict, faults, footprint_radius_m: float, dt_s: float,
                            min_horizontal_distance_to=int(np.arange(n)[others][k[1]]),
                            min_horizontal_distance_at_s=float(t[after][k[0]]),
                            min_distance_3d_m=float(np.where(alive, full, np.inf).min()))
-                overlap = alive & (h < 2.0 * footprint_radius_m)
+                overlap = alive & (h < pair_thresholds(footprint_radius_m,
+                                                       np.full(n - 1, a), np.arange(n)[others]))
                 row["vertical_overlap_time_s"] = float(overlap.any(axis=1).sum() * dt_s)
         if "downwash_impulse_Ns" in log:
             row["downwash_impulse_Ns"] = float(
@@ -310,9 +327,11 @@ def fault_metrics(log: dict, faults, footprint_radius_m: float, dt_s: float,
     return out
 
 
-def summarise(log: dict, footprint_radius_m: float, dt_s: float,
+def summarise(log: dict, footprint_radius_m, dt_s: float,
               exclude_crashed: bool = False) -> dict:
     """All metrics of a run from its log (see ``log.TrajectoryLog.arrays`` for the keys).
+    ``footprint_radius_m``: one number, or (n,) one per agent (mixed airframes: a pair
+    overlaps below the sum of its two radii).
 
     ``exclude_crashed`` (the run loop sets it for a scenario with ``[[faults]]``): a drone
     that crashes (:func:`crashed_mask`) leaves the pair metrics and the path-following
