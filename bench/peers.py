@@ -32,7 +32,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import io
 import os
 import platform
 import sys
@@ -47,6 +46,21 @@ CONTROL_PERIOD_S = 0.05           # our control tick (mpc.T_s's default), and Py
 RING_SPACING_M = 0.45
 RING_HEIGHT_M = 1.0
 PYFLYT_POSITION_MODE = 7          # PyFlyt QuadX: setpoint (x, y, yaw, z), cascaded PID
+
+
+@contextlib.contextmanager
+def _quiet_stdout():
+    """Send what Python and native code print on fd 1 to /dev/null meanwhile."""
+    sys.stdout.flush()
+    saved, devnull = os.dup(1), os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(devnull, 1)
+        yield
+    finally:
+        sys.stdout.flush()
+        os.dup2(saved, 1)
+        os.close(saved)
+        os.close(devnull)
 
 
 def ring_radius_m(n: int) -> float:
@@ -96,7 +110,7 @@ def pyflyt(n: int, seconds: float, workload: str, v_mps: float) -> dict:
 
     start = grid_positions(n) if workload == "hover" else ring_positions(n)
     t0 = time.perf_counter()
-    with contextlib.redirect_stdout(io.StringIO()):         # it prints cursor moves
+    with _quiet_stdout():                # it prints cursor moves, PyBullet its argv[0]
         env = Aviary(start_pos=start, start_orn=np.zeros((n, 3)), drone_type="quadx",
                      drone_options={"control_hz": PHYSICS_HZ}, physics_hz=PHYSICS_HZ,
                      render=False, seed=1)

@@ -17,8 +17,9 @@ Run: ``python bench/render_speed.py`` (headless; about 3 minutes on 2 cores). Pr
    at 1280x480, synthetic poses along its coil (each agent at its start parameter, moving
    in its direction at ``SWARM_SPEED_MPS``, so that every frame moves every body and the
    trails are as long as the fastest flight makes them), with and without air particles
-   scattered below the agents: median ms per frame and fps. ``--swarm`` prints only this
-   table.
+   scattered below the agents: median ms per frame, fps, and the CPU time per frame (all
+   threads of this process: less moved by other work on a shared machine). ``--swarm``
+   prints only this table.
 4. The MP4 writer's throughput.
 5. Re-rendering a saved run from its log (``python -m bullet_swarm.render``,
    bullet_swarm.output.replay.rerender): ``paper_motion_8`` run for its whole 120 s without
@@ -163,7 +164,7 @@ def time_swarm(renderer: str, scenario: str, size, frames: int, n_particles: int
             open_s = time.perf_counter() - t0
             if fr.backend.name != renderer:
                 raise RenderBackendError(f"{renderer} unavailable")
-            times = []
+            times, cpu = [], []
             for k in range(frames + 3):
                 pos = sc.curve.position(s0 + direction * ds * k, 0.0)
                 world.set_positions(ids, pos)
@@ -172,19 +173,22 @@ def time_swarm(renderer: str, scenario: str, size, frames: int, n_particles: int
                     parts = (pos[rng.integers(0, n, n_particles)]
                              + rng.normal(0.0, 0.04, (n_particles, 3)) * [1, 1, 0]
                              - [0, 0, 1] * rng.uniform(0.05, 0.8, (n_particles, 1)))
-                t0 = time.perf_counter()
+                c0, t0 = time.process_time(), time.perf_counter()
                 fr.render(k / RUN_FPS, pos, 0.3, parts)
                 times.append(time.perf_counter() - t0)
+                cpu.append(time.process_time() - c0)
+            sprites = fr.sprites
     return {"agents": n, "ms_per_frame": 1e3 * float(np.median(times[3:])),
-            "open_s": open_s}
+            "cpu_ms_per_frame": 1e3 * float(np.median(cpu[3:])), "open_s": open_s,
+            "agents_as": "sprites" if sprites else "bodies"}
 
 
 def swarm_table(renderers, frames: int, scenario: str = SWARM_SCENARIO, size=SWARM_SIZE,
                 particles=(0, 100_000)) -> list[dict]:
     print(f"\nFrameRenderer.render at scale: {scenario}'s agents on its curve, synthetic poses "
           f"at {SWARM_SPEED_MPS:g} m/s, {size[0]}x{size[1]}, median of {frames} frames")
-    print(f"{'renderer':8} {'agents':>6} {'particles':>9} {'ms/frame':>9} {'fps':>6} "
-          f"{'open s':>7}")
+    print(f"{'renderer':8} {'agents':>6} {'drawn as':>8} {'particles':>9} {'ms/frame':>9} "
+          f"{'fps':>6} {'CPU ms/frame':>13} {'open s':>7}")
     rows = []
     for renderer in renderers:
         for n_p in particles:
@@ -194,8 +198,9 @@ def swarm_table(renderers, frames: int, scenario: str = SWARM_SCENARIO, size=SWA
                 print(f"{renderer:8} skipped: {err}")
                 break
             rows.append({"renderer": renderer, "particles": n_p, **r})
-            print(f"{renderer:8} {r['agents']:>6} {n_p:>9} {r['ms_per_frame']:>9.1f} "
-                  f"{1e3 / r['ms_per_frame']:>6.1f} {r['open_s']:>7.2f}", flush=True)
+            print(f"{renderer:8} {r['agents']:>6} {r['agents_as']:>8} {n_p:>9} "
+                  f"{r['ms_per_frame']:>9.1f} {1e3 / r['ms_per_frame']:>6.1f} "
+                  f"{r['cpu_ms_per_frame']:>13.1f} {r['open_s']:>7.2f}", flush=True)
     return rows
 
 
