@@ -568,7 +568,8 @@ class FrameRenderer:
 
     def render_view(self, camera: Camera) -> tuple[np.ndarray, np.ndarray]:
         """The bodies as PyBullet draws them from ``camera``, no overlays: RGB (H, W, 3) uint8
-        and eye depth (H, W) in metres."""
+        and eye depth (H, W) in metres. Agents drawn as sprites (:attr:`sprites`) are not in
+        it."""
         self.backend.sync(self.source_client, self.ground_z_m, self._skip)
         rgb, depth = self._capture(camera)
         return rgb.copy(), camera.eye_depth_m(depth)
