@@ -38,8 +38,10 @@ from bullet_swarm.compiled import build_library
 TOL = 1e-9  # a row counts as violated below −TOL (m/s or m/s²); CasADi's DAQP: 1e-6
 MAX_STEPS = 2000  # steps (rows added or dropped) per agent before it counts as failed
 #: Agents per thread below which a batch is not split: waking a thread costs 0.1-2 ms on the
-#: shared 2-core machine (swarm_64 on 2 threads: 1.9 ms per solve against 0.2 on one).
-MIN_PER_THREAD = 256
+#: shared 2-core machine (swarm_64 on 2 threads: 1.9 ms per solve against 0.2 on one), more
+#: than the solves it shares even at 1024 agents (swarm_1024 in the loop, medians of 3
+#: interleaved runs: 6.4 ms a tick on one thread, 7.2 on two).
+MIN_PER_THREAD = 1024
 _FLAGS = ["-O3", "-fno-math-errno", "-ffp-contract=off"]
 _library = None
 _failed = False
