@@ -66,6 +66,36 @@ def test_a_curve_and_an_avoidance_method_registered_by_a_script_run(registries_r
     assert scenario.from_dict(table) == sc
 
 
+def test_the_run_loop_binds_an_avoidance_method_to_its_scenario(registries_restored):
+    """The loop calls ``for_scenario`` once before the first tick and takes its rows from
+    what that returns: here a method that is 2D ORCA only once bound (unbound, it has no
+    rows), so the run keeps the 2D ORCA distance only if the bound method ran."""
+    from bullet_swarm.method.avoidance import AvoidanceMethod, AvoidanceRows
+
+    orca = registry.AVOIDANCE.get("orca2d")
+    bound_to = []
+
+    class Bound(AvoidanceMethod):
+        dims = 2
+
+        def for_scenario(self, sc):
+            bound_to.append(sc.name)
+            return orca
+
+        def rows(self, positions_m, velocities_mps, config, radius_m, horizon, dt_s):
+            n = len(positions_m)
+            return AvoidanceRows(np.zeros((n, horizon, 0, 2)), np.zeros((n, horizon, 0)),
+                                 np.zeros(n, dtype=int))
+
+    bs.register_avoidance("bound_orca2d", Bound())
+    sc = bs.load("paper_motion_8", {"duration_s": 10.0, "avoidance.method": "bound_orca2d"})
+    got = bs.simulate(sc).summary
+    assert bound_to == ["paper_motion_8"]
+    assert got["min_horizontal_distance_m"] == pytest.approx(0.2, abs=0.002)
+    unbound = sc.with_overrides({"avoidance.method": "none"})
+    assert bs.simulate(unbound).summary["min_horizontal_distance_m"] < 0.1   # the baseline
+
+
 def test_registries_refuse_clashes_and_name_what_they_hold(registries_restored):
     with pytest.raises(ValueError, match="already registered"):
         bs.register_avoidance("orca2d", registry.AVOIDANCE.get("orca3d"))

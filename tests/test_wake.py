@@ -257,7 +257,12 @@ def test_lighter_drone_yields_more():
     flown alone (mean distance to the run without avoidance) than the heavy one; with an even
     share (0.5) both are pushed alike, so the difference is the share's."""
     name = "wake_light_heavy_test"
-    bs.register_avoidance(name, WakeAvoidance(airframes=[CF, HEAVY]))
+
+    class Fixed(WakeAvoidance):
+        def for_scenario(self, sc):  # keep these airframes, not the scenario's Crazyflies
+            return self
+
+    bs.register_avoidance(name, Fixed(airframes=[CF, HEAVY]))
     try:
         free = bs.simulate(_crossing_pair("none", 0.0, 16.0)).log["positions_m"]
         pushed = {}

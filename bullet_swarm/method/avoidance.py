@@ -74,6 +74,13 @@ class AvoidanceMethod:
     dims: int = 0
     uses_views: bool = False
 
+    def for_scenario(self, sc) -> "AvoidanceMethod":
+        """The method as one run uses it: the run loop calls this once, before the first
+        tick, with the scenario (bullet_swarm.scenario.Scenario), so that a method whose
+        rows depend on the fleet (its airframes, its jet: ``wake``) can bind them. The
+        default returns the method itself."""
+        return self
+
     def rows(self, positions_m: np.ndarray, velocities_mps: np.ndarray,
              config: AvoidanceConfig, radius_m: float | np.ndarray, horizon: int,
              dt_s: float) -> AvoidanceRows:

@@ -62,8 +62,8 @@ class WakeAvoidance(AvoidanceMethod):
 
     def for_scenario(self, sc) -> WakeAvoidance:
         """This method for a scenario's fleet: its agents' airframes (``Scenario.airframes()``,
-        ``agents.airframe``) and its ``[downwash]`` jet constants. The run loop does not call
-        it yet (it passes radii only; docs/method.md §3.6, "Limits")."""
+        ``agents.airframe``) and its ``[downwash]`` jet constants; the run loop calls it once
+        a run (AvoidanceMethod.for_scenario)."""
         return WakeAvoidance(airframes=tuple(sc.airframes()), downwash=sc.downwash)
 
     # ----- per-agent figures -----

@@ -146,7 +146,7 @@ def simulate(sc: Scenario, *, progress: bool = True,
     n, dt, horizon = sc.agents.count, sc.mpc.T_s, sc.mpc.N
     n_ticks = int(round(sc.duration_s / dt))
     direction = sc.directions()
-    avoidance = registry.AVOIDANCE.get(sc.avoidance.method)
+    avoidance = registry.AVOIDANCE.get(sc.avoidance.method).for_scenario(sc)
     dims, slots = avoidance.dims, sc.avoidance.max_neighbours
     radii_m = sc.agent_radii_m  # one number, or one per agent for mixed airframes
     # the overlap threshold of a pair is the sum of its footprint radii (one per airframe)
