@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import json
+from dataclasses import dataclass
 import math
 import tempfile
 import time
@@ -32,6 +33,7 @@ import numpy as np
 
 import bullet_swarm as bs
 from bullet_swarm import sweep
+from bullet_swarm.sweep import store
 from bullet_swarm.compare import COLUMNS
 from bullet_swarm.sweep.stats import describe
 
@@ -46,6 +48,14 @@ SCENARIOS = [
                       "curve is vertical, with downwash."),
     ("crossing_16", "Ours: 16 agents on a figure-eight whose branches cross 0.6 m apart in "
                     "height."),
+    ("faults_8", "An imperfect world: paper_motion_8 as quadrotors with particles, 1 cm "
+                 "sensing noise, messages with 100 ms latency and 20 % loss, one drone turning "
+                 "non-cooperative at 10 s and one losing a rotor at 30 s (its fall is "
+                 "reported apart: a crashed drone leaves the overlap metric)."),
+    ("windy_pair", "downwash_pair in a 1 m/s crosswind with light Dryden turbulence: the wake "
+                   "drifts downwind."),
+    ("mixed_6", "Mixed airframes: two 250 g quadrotors and four Crazyflies on crossing_16's "
+                "figure-eight, each with its own ORCA radius and wake."),
 ]
 METHODS = ("orca2d", "orca3d", "none")
 METHOD_KEY = "avoidance.method"
@@ -80,21 +90,22 @@ def cell(stats, key: str, scale: float, fmt: str) -> str:
     return f"{fmt.format(mean)} ± {fmt.format(half)}" if np.isfinite(half) else fmt.format(mean)
 
 
-def overlap_counts(table, method: str) -> tuple[int, int, float, float, float]:
-    """(runs with overlap, runs, median, first quartile, third quartile of the overlap time)."""
+def overlap_counts(table, method: str) -> tuple[int, int, float, float, float, float]:
+    """(runs with overlap, runs, median, first quartile, third quartile and maximum of the
+    overlap time over all the method's runs)."""
     t = table[table[METHOD_KEY] == method]["vertical_overlap_time_s"].to_numpy(float)
     q1, med, q3 = np.percentile(t, [25, 50, 75])
-    return int((t > 0).sum()), len(t), float(med), float(q1), float(q3)
+    return int((t > 0).sum()), len(t), float(med), float(q1), float(q3), float(t.max())
 
 
 def claim(table) -> str:
     """The central claim in counts, with the median and IQR of the overlap time."""
     lines = []
     for method in METHODS:
-        k, n, med, q1, q3 = overlap_counts(table, method)
+        k, n, med, q1, q3, top = overlap_counts(table, method)
         lines.append(f"- **{method}**: some vertical overlap in {k} of {n} runs, none in "
                      f"{n - k} of {n}; overlap time median {med:.2f} s, interquartile range "
-                     f"{q1:.2f}–{q3:.2f} s.")
+                     f"{q1:.2f}–{q3:.2f} s, maximum {top:.2f} s.")
     return "\n".join(lines)
 
 
@@ -102,8 +113,9 @@ def claim_row(name: str, table) -> str:
     """The page's summary table: one scenario's overlap counts for every method."""
     cells = []
     for method in METHODS:
-        k, n, med, q1, q3 = overlap_counts(table, method)
-        cells.append(f"{k} of {n}" + (f"; {med:.1f} s ({q1:.1f}–{q3:.1f})" if k else ""))
+        k, n, med, q1, q3, top = overlap_counts(table, method)
+        cells.append(f"{k} of {n}" + (f"; {med:.1f} s ({q1:.1f}–{q3:.1f}), max {top:.1f} s"
+                                      if k else ""))
     return f"| {name} | " + " | ".join(cells) + " |"
 
 
@@ -156,6 +168,29 @@ def frame_png(run_dir: Path, t_s: float, png: Path) -> None:
     small_png(png)
 
 
+@dataclass
+class FinishedSweep:
+    """A sweep finished earlier, read back from its folder (``--reuse``): the same three
+    things :func:`section` takes from a :class:`bullet_swarm.sweep.SweepResult`."""
+
+    folder: Path
+    table: object
+    aggregate: object
+
+    @classmethod
+    def read(cls, folder: Path) -> "FinishedSweep | None":
+        """The sweep in ``folder`` if every run of it finished, else None."""
+        if not (folder / "runs.parquet").is_file():
+            return None
+        table = sweep.read_table(folder)
+        if len(table) == 0 or (table["status"] != "done").any():
+            return None
+        return cls(folder, table, sweep.aggregate(table, ["scenario", METHOD_KEY]))
+
+    def run_dir(self, key: str) -> Path:
+        return store.SweepFolder(self.folder).run_dir(key)
+
+
 def section(name: str, what: str, result) -> tuple[str, str]:
     """A scenario's section of the page and its row of the summary table."""
     table = result.table
@@ -199,6 +234,10 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, default=20, help="seeds per method (0 .. K-1)")
     ap.add_argument("--work", type=Path, default=REPO / "videos" / "results",
                     help="where the sweeps go (their run folders stay there)")
+    ap.add_argument("--reuse", action="store_true",
+                    help="take a scenario's finished sweep in --work as it is, even if this "
+                         "version of the code would key its runs differently (a new scenario "
+                         "section changes every run's key); the summary table says which")
     args = ap.parse_args()
     OUT.mkdir(exist_ok=True)
     for old in OUT.glob("*.png"):  # the page's images are all rewritten below
@@ -208,12 +247,17 @@ def main() -> None:
         spec = {"name": f"results_{name}", "scenarios": [name], "seeds": args.seeds,
                 "set": {"agents.jitter_m": JITTER_M}, "grid": {METHOD_KEY: list(METHODS)}}
         t0 = time.perf_counter()
-        result = sweep.run(spec, out=args.work / name, progress=True)
-        if result.failed or result.interrupted:
-            raise SystemExit(f"{name}: sweep incomplete ({len(result.failed)} failed, "
-                             f"interrupted by {result.interrupted}): run again to resume")
+        result = FinishedSweep.read(args.work / name) if args.reuse else None
+        if result is None:
+            result = sweep.run(spec, out=args.work / name, progress=True)
+            if result.failed or result.interrupted:
+                raise SystemExit(f"{name}: sweep incomplete ({len(result.failed)} failed, "
+                                 f"interrupted by {result.interrupted}): run again to resume")
+            ran = result.ran
+        else:
+            ran = 0
         cpu = float(result.table["wall_time_s"].sum())
-        walls.append((name, len(result.table), cpu, time.perf_counter() - t0, result.ran))
+        walls.append((name, len(result.table), cpu, time.perf_counter() - t0, ran))
         text, row = section(name, what, result)
         sections.append(text)
         claims.append(row)
@@ -223,13 +267,13 @@ def main() -> None:
             f"({time.strftime('%Y-%m-%d')}) from one sweep per scenario "
             "(`bullet_swarm.sweep`); every number below comes from the runs' `summary.json`. "
             "A claim about a method is a count over seeds, with its spread, not one run.", "",
-            "| scenario | runs | simulation wall time, summed over the runs (s) |",
-            "|---|---:|---:|",
-            *[f"| {n} | {k} | {c:.0f} |" for n, k, c, _, _ in walls], "",
+            "| scenario | runs | simulated by this call | simulation wall time, summed over "
+            "the runs (s) |", "|---|---:|---:|---:|",
+            *[f"| {n} | {k} | {r} | {c:.0f} |" for n, k, c, _, r in walls], "",
             "## The central claim, in counts", "",
             "Runs in which some drone was ever vertically above another (horizontal distance "
-            "below the sum of the footprint radii); where there were any, the median overlap "
-            "time and its interquartile range:", "",
+            "below the sum of the footprint radii); where there were any, the overlap time's "
+            "median (interquartile range) over all the method's runs, and its maximum:", "",
             "| scenario | " + " | ".join(METHODS) + " |", "|---|" + "---|" * len(METHODS),
             *claims, "", *sections, discussion]
     (DOCS / "results.md").write_text("\n".join(page) + "\n")
