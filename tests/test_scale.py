@@ -37,12 +37,13 @@ def test_pair_metrics_tick_by_tick_equal_all_pairs_at_once(ties):
 @pytest.fixture(scope="module")
 def swarm_64_results():
     """swarm_1024's layout at 64 agents (the coil's loops cross one above another), 30 s:
-    2D ORCA, no avoidance, and 2D ORCA with the batched MPC solver."""
+    2D ORCA and no avoidance with the scenario's solver (the batched one), and 2D ORCA with
+    DAQP (the default elsewhere) to compare it with."""
     import bullet_swarm as bs
+    assert bs.load("swarm_64").mpc.solver == "batched"
     runs = {m: bs.simulate(bs.load("swarm_64", {"avoidance.method": m}), threads=1)
             for m in ("orca2d", "none")}
-    runs["orca2d_batched"] = bs.simulate(bs.load("swarm_64", {"mpc.solver": "batched"}),
-                                         threads=1)
+    runs["orca2d_daqp"] = bs.simulate(bs.load("swarm_64", {"mpc.solver": "daqp"}), threads=1)
     return runs
 
 
@@ -63,10 +64,10 @@ def test_the_batched_solver_flies_the_swarm_as_daqp_does(swarm_64_results):
     """Same guarantees, and the same trajectory: the solvers' commands differ by DAQP's
     tolerance (tests/test_mpc.py), which the closed loop amplifies slowly (positions 7e-6 m
     apart after 10 s, 3e-5 m after 20 s, measured)."""
-    s = swarm_64_results["orca2d_batched"].summary
+    s = swarm_64_results["orca2d_daqp"].summary
     assert s["vertical_overlap_time_s"] == 0.0 and s["solver_failures"] == 0
     assert s["min_horizontal_distance_m"] >= 0.2 - 0.002
-    a, b = (swarm_64_results[m].log["positions_m"] for m in ("orca2d", "orca2d_batched"))
+    a, b = (swarm_64_results[m].log["positions_m"] for m in ("orca2d", "orca2d_daqp"))
     first_20_s = slice(0, 400)
     assert np.abs(a[first_20_s] - b[first_20_s]).max() < 1e-3
     # the comparison can fail: the solvers' runs are not the run without avoidance
