@@ -139,6 +139,30 @@ def test_bad_comms_values_are_one_clear_error():
         base.with_overrides({"comms.loss": 1.5})
 
 
+def test_an_avoidance_method_without_views_is_refused_when_the_layer_is_on():
+    """A method that only knows the true state cannot run with messages: the scenario says so
+    (naming avoidance.method) when it is made, not the run loop once the bodies exist."""
+    import bullet_swarm as bs
+    from bullet_swarm import registry
+    from bullet_swarm.method.avoidance import AvoidanceMethod, NoAvoidance
+
+    class TrueStateOnly(AvoidanceMethod):
+        dims = 0
+
+        def rows(self, *args):
+            return NoAvoidance().rows(*args)
+
+    bs.register_avoidance("true_state_only", TrueStateOnly())
+    try:
+        base = bs.load("paper_motion_8", {"avoidance.method": "true_state_only"})
+        with pytest.raises(ScenarioError, match="avoidance.method.*true_state_only"):
+            base.with_overrides({"comms.enabled": True})
+        assert base.with_overrides({"comms.enabled": False}).avoidance.method == \
+            "true_state_only"                           # without the layer it is fine
+    finally:
+        registry.AVOIDANCE.unregister("true_state_only")
+
+
 # ----------------------------------------------------------------------------- runs
 
 def _run(sc):

@@ -18,8 +18,9 @@ correction and j the rest: the row of i is (−m)·v ≥ −m·v_i + λ·(m·w�
 with λ = λ_ij when the excess is positive and 1 − λ_ij when it is a margin (:func:`share`).
 
 Airframes: each agent's (CrazyflieParams) through :class:`WakeAvoidance` (``airframes`` at
-construction, or the ``airframes`` keyword of :meth:`WakeAvoidance.rows`); the registered
-``wake`` flies Crazyflie 2.1s unless told otherwise (the run loop passes radii, not airframes).
+construction, or the ``airframes`` keyword of :meth:`WakeAvoidance.rows`); the run loop binds
+the registered ``wake`` to each scenario's airframes and ``[downwash]`` through
+:meth:`WakeAvoidance.for_scenario`.
 """
 
 from __future__ import annotations

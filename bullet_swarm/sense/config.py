@@ -115,7 +115,8 @@ class FaultEvent(Section):
 def check_scenario(sc) -> None:
     """The rules of these sections that involve the rest of the scenario (``sc``: a
     bullet_swarm.scenario.Scenario): fault agents that exist, rotor loss only for a model
-    with rotors, a broadcast rate the control ticks can carry. Raises ScenarioError."""
+    with rotors, a broadcast rate the control ticks can carry, an avoidance method that takes
+    the agents' views. Raises ScenarioError."""
     from bullet_swarm import registry
     file, n = PYTHON_SOURCE, sc.agents.count
     for k, fault in enumerate(sc.faults):
@@ -130,3 +131,9 @@ def check_scenario(sc) -> None:
         raise ScenarioError(file, "comms.rate_hz", sc.comms.rate_hz,
                             f"must be at most the control rate 1/mpc.T_s = "
                             f"{1 / sc.mpc.T_s:g} Hz (messages leave at control ticks)")
+    method = registry.AVOIDANCE.get(sc.avoidance.method)
+    if (sc.sensing.noisy or sc.comms.enabled or sc.faults) and not method.uses_views:
+        raise ScenarioError(file, "avoidance.method", sc.avoidance.method,
+                            "must take the neighbours as each agent knows them (an "
+                            "AvoidanceMethod with uses_views) when [sensing] noise, [comms] or "
+                            "[[faults]] are on")
