@@ -35,9 +35,17 @@ import tempfile
 import time
 from pathlib import Path
 
-import bullet_swarm as bs
-from bullet_swarm import sweep
-from bullet_swarm.sweep import engine
+# The sequential loop runs with the one-thread settings a sweep's worker gets (Dask's nanny
+# sets these before a worker starts: distributed.nanny.pre-spawn-environ), so that both sides
+# use one core per run; otherwise OpenBLAS's threads give the sequential runs part of the
+# second core (measured: 14 % faster per run, which the comparison then counted as the
+# sweep's contention). Set before numpy is imported.
+for _var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import bullet_swarm as bs  # noqa: E402
+from bullet_swarm import sweep  # noqa: E402
+from bullet_swarm.sweep import engine  # noqa: E402
 
 METHODS = ("orca2d", "orca3d")
 

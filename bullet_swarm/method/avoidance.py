@@ -24,7 +24,7 @@ import numpy as np
 from bullet_swarm import compiled
 from bullet_swarm.config import AvoidanceConfig
 from bullet_swarm.method.neighbours import nearest_within, pairs_within
-from bullet_swarm.method.orca import halfplane_sx
+from bullet_swarm.method.orca import RECIPROCAL_SHARE, halfplane_sx
 
 
 @dataclass(frozen=True)
@@ -204,7 +204,7 @@ def swarm_rows(p_m: np.ndarray, v_mps: np.ndarray, neighbours: np.ndarray,
     idx = np.where(used, neighbours, 0)
     r = pair_radii(radius_m, n)
     pair_r = 2.0 * r if np.ndim(r) == 0 else r[:, None] + r[idx]
-    return slot_rows(p_m, v_mps, p_m[idx], v_mps[idx], used, pair_r, 0.5, config, dims,
+    return slot_rows(p_m, v_mps, p_m[idx], v_mps[idx], used, pair_r, RECIPROCAL_SHARE, config, dims,
                      n_steps, dt_s)
 
 

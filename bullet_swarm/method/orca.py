@@ -33,6 +33,10 @@ import operator
 import casadi as ca
 import numpy as np
 
+#: The share of the avoidance each of a pair takes in reciprocal avoidance (ORCA's half:
+#: the half-plane passes through v + u/2); 1 is full responsibility (towards an obstacle).
+RECIPROCAL_SHARE = 0.5
+
 # Below this fraction of the magnitudes it is computed from, a vector's direction is rounding
 # noise, so the deterministic fallback is used instead.
 _REL_EPS = 1e-12
@@ -67,7 +71,7 @@ def _perpendicular(x_hat: np.ndarray) -> np.ndarray:
     return _unit_or(cross_z, n_z, n_z > 0.0, cross_x / np.where(n_x > 0.0, n_x, 1.0)[..., None])
 
 
-def orca_halfplanes(p_i, v_i, r_i, p_j, v_j, r_j, tau_s, dt_s, responsibility=0.5):
+def orca_halfplanes(p_i, v_i, r_i, p_j, v_j, r_j, tau_s, dt_s, responsibility=RECIPROCAL_SHARE):
     """ORCA_i|j for agent i induced by neighbour j (van den Berg et al. 2011).
 
     The dimension ``d`` (2 or 3) is the last axis. All arrays broadcast against each other.
@@ -172,7 +176,7 @@ def orca_halfplanes(p_i, v_i, r_i, p_j, v_j, r_j, tau_s, dt_s, responsibility=0.
     return normals, offsets
 
 
-def halfplane_sx(p_i, v_i, p_j, v_j, r, tau_s, dt_s, responsibility=0.5):
+def halfplane_sx(p_i, v_i, p_j, v_j, r, tau_s, dt_s, responsibility=RECIPROCAL_SHARE):
     """:func:`orca_halfplanes` for one pair, on CasADi SX column vectors of length d (2 or 3).
 
     ``r`` = r_i + r_j, ``tau_s``, ``dt_s`` and ``responsibility`` (λ: the plane passes

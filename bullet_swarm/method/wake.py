@@ -33,6 +33,7 @@ from bullet_swarm.config import AvoidanceConfig
 from bullet_swarm.method import wake_shape
 from bullet_swarm.method.avoidance import AvoidanceMethod, AvoidanceRows, NeighbourView, pair_radii
 from bullet_swarm.method.neighbours import pairs_within
+from bullet_swarm.method.orca import RECIPROCAL_SHARE
 from bullet_swarm.method.wake_shape import AirframeFigures
 
 
@@ -103,7 +104,7 @@ class WakeAvoidance(AvoidanceMethod):
             idx = np.where(nbrs >= 0, nbrs, 0)
             pj, vj = p[idx], v[idx]
             inflation = np.zeros(nbrs.shape)
-            resp = np.full(nbrs.shape, 0.5)
+            resp = np.full(nbrs.shape, RECIPROCAL_SHARE)
         else:
             nbrs, piece = self.view_neighbours(p, view, geo, config)
             idx = np.where(nbrs >= 0, nbrs, 0)
@@ -118,7 +119,7 @@ class WakeAvoidance(AvoidanceMethod):
         # towards a neighbour the sensing layer found non-responsive (responsibility 1), i's
         # shares move from the wake's towards 1 (it makes the whole correction and may use
         # the whole margin, as RVO2 does for an obstacle)
-        full = (resp - 0.5) * 2.0
+        full = (resp - RECIPROCAL_SHARE) / (1.0 - RECIPROCAL_SHARE)
         lam_fix = lam + full * (1.0 - lam)
         lam_margin = (1.0 - lam) + full * lam
         lead = dt_s * np.arange(1, horizon + 1)[:, None]               # (N, 1)
@@ -235,7 +236,7 @@ def share(z_i, z_j, mass_i, mass_j, pair_radius_m, wake_share: float):
     takes s, the upper 1 − s; level, the lighter takes s (equal airframes: 0.5 each); in
     between the share moves linearly, so it never jumps. g_ji = −g_ij: λ_ij + λ_ji = 1."""
     g = np.clip((z_j - z_i) / pair_radius_m + np.sign(mass_j - mass_i), -1.0, 1.0)
-    return 0.5 + (wake_share - 0.5) * g
+    return RECIPROCAL_SHARE + (wake_share - RECIPROCAL_SHARE) * g
 
 
 class PairGeometry:

@@ -30,12 +30,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from bullet_swarm.method.avoidance import NeighbourView
+from bullet_swarm.method.orca import RECIPROCAL_SHARE
 from bullet_swarm.sense.estimate import OwnStateNoise
 from bullet_swarm.sense.faults import FaultSchedule
 from bullet_swarm.sense.messages import Broadcast
 
-#: ORCA's reciprocal share of the avoidance (van den Berg et al. 2011).
-RECIPROCAL_SHARE = 0.5
 
 
 def needed(sc) -> bool:
