@@ -131,8 +131,10 @@ def check_scenario(sc) -> None:
         raise ScenarioError(file, "comms.rate_hz", sc.comms.rate_hz,
                             f"must be at most the control rate 1/mpc.T_s = "
                             f"{1 / sc.mpc.T_s:g} Hz (messages leave at control ticks)")
-    method = registry.AVOIDANCE.get(sc.avoidance.method)
-    if (sc.sensing.noisy or sc.comms.enabled or sc.faults) and not method.uses_views:
+    # (the method is looked up only then: loading it imports CasADi, which a scenario
+    # without the layer must not need)
+    if ((sc.sensing.noisy or sc.comms.enabled or sc.faults)
+            and not registry.AVOIDANCE.get(sc.avoidance.method).uses_views):
         raise ScenarioError(file, "avoidance.method", sc.avoidance.method,
                             "must take the neighbours as each agent knows them (an "
                             "AvoidanceMethod with uses_views) when [sensing] noise, [comms] or "
