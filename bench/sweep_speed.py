@@ -37,9 +37,8 @@ from pathlib import Path
 
 # The sequential loop runs with the one-thread settings a sweep's worker gets (Dask's nanny
 # sets these before a worker starts: distributed.nanny.pre-spawn-environ), so that both sides
-# use one core per run; otherwise OpenBLAS's threads give the sequential runs part of the
-# second core (measured: 14 % faster per run, which the comparison then counted as the
-# sweep's contention). Set before numpy is imported.
+# use one core per run and OpenBLAS's threads cannot lend the sequential runs part of the
+# second core. Set before numpy is imported.
 for _var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
