@@ -18,6 +18,7 @@ from bullet_swarm.models.quadrotor.params import AIRFRAMES, QUAD250
 from bullet_swarm.physics.downwash import DownwashParams
 from bullet_swarm.physics.downwash.system import ParticleSystem
 from bullet_swarm.physics.world import World, agent_colors
+from pinning import Pin
 
 CF = CrazyflieParams()
 HZ = 240.0
@@ -217,28 +218,6 @@ def test_starts_too_close_for_the_bigger_airframe_are_rejected():
 #: 1 m below each emitter: together they catch most of the wake at that depth.
 GRID = np.array([[0.13 * i, 0.13 * j, 0.0] for i in range(-2, 3) for j in range(-2, 3)])
 DEPTH_M = 1.0
-
-
-class Pin:
-    """Puts the drones ``pinned`` back at their start, level and at rest, every step."""
-
-    moves_bodies = True
-
-    def __init__(self, client: int, positions: np.ndarray) -> None:
-        self.client, self.positions = client, positions
-
-    def wrench(self, fleet, step_index, state):
-        for j, pos in enumerate(self.positions.tolist()):
-            p.resetBasePositionAndOrientation(fleet.body_ids[j], pos, [0, 0, 0, 1],
-                                              physicsClientId=self.client)
-            p.resetBaseVelocity(fleet.body_ids[j], [0, 0, 0], [0, 0, 0],
-                                physicsClientId=self.client)
-
-    def log_fields(self):
-        return {}
-
-    def log_row(self):
-        return {}
 
 
 @pytest.fixture(scope="module")

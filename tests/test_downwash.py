@@ -8,7 +8,6 @@ import functools
 import math
 
 import numpy as np
-import pybullet as p
 import pytest
 
 from bullet_swarm.physics.downwash import DownwashParams
@@ -19,6 +18,7 @@ from bullet_swarm.physics.downwash import cull, particles as pt
 from bullet_swarm.models.quadrotor import CrazyflieParams, QuadrotorFleet
 from bullet_swarm.models.quadrotor.control import quat_to_rotmat
 from bullet_swarm.physics.world import World, agent_colors
+from pinning import Pin
 
 PARAMS = CrazyflieParams()
 DEFAULTS = DownwashParams()
@@ -43,33 +43,10 @@ def make(world: World, positions, pinned=(), params: DownwashParams = DEFAULTS, 
     positions = np.asarray(positions, dtype=float)
     fleet = QuadrotorFleet(world, positions, agent_colors(len(positions)))
     if pinned:
-        fleet.add_force_source(Pin(world, positions, pinned))
+        fleet.add_force_source(Pin(world.client, positions, pinned))
     system = ParticleSystem(world, fleet, params, seed=seed, compiled=compiled)
     fleet.add_force_source(system)
     return fleet, system
-
-
-class Pin:
-    """A force source that puts drones ``pinned`` back at their ``positions``, level and at
-    rest, and adds no force."""
-
-    moves_bodies = True
-
-    def __init__(self, world: World, positions: np.ndarray, pinned) -> None:
-        self.world, self.positions, self.pinned = world, positions, list(pinned)
-
-    def wrench(self, fleet: QuadrotorFleet, step_index: int, state) -> None:
-        for j in self.pinned:
-            p.resetBasePositionAndOrientation(fleet.body_ids[j], self.positions[j].tolist(),
-                                              [0, 0, 0, 1], physicsClientId=self.world.client)
-            p.resetBaseVelocity(fleet.body_ids[j], [0, 0, 0], [0, 0, 0],
-                                physicsClientId=self.world.client)
-
-    def log_fields(self) -> dict:
-        return {}
-
-    def log_row(self) -> dict:
-        return {}
 
 
 def hold_step(fleet: QuadrotorFleet, setpoints: np.ndarray, duration_s: float = 0.05) -> None:
