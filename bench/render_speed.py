@@ -183,6 +183,23 @@ def time_swarm(renderer: str, scenario: str, size, frames: int, n_particles: int
             "agents_as": "sprites" if sprites else "bodies"}
 
 
+def _particle_rows(renderer: str, particles, measure, line, **key) -> list[dict]:
+    """The rows of one renderer over the particle counts ``particles`` (tables 1 and 3):
+    ``measure(n_p)`` gives a row's figures, ``line(n_p, figures)`` its printed line; each row
+    is ``{"renderer", **key, "particles", **figures}``. A back-end that is unavailable
+    (RenderBackendError) is printed as skipped and ends the rows."""
+    rows = []
+    for n_p in particles:
+        try:
+            r = measure(n_p)
+        except RenderBackendError as err:
+            print(f"{renderer:8} skipped: {err}")
+            break
+        rows.append({"renderer": renderer, **key, "particles": n_p, **r})
+        print(line(n_p, r), flush=True)
+    return rows
+
+
 def swarm_table(renderers, frames: int, scenario: str = SWARM_SCENARIO, size=SWARM_SIZE,
                 particles=(0, 100_000)) -> list[dict]:
     print(f"\nFrameRenderer.render at scale: {scenario}'s agents on its curve, synthetic poses "
@@ -191,16 +208,11 @@ def swarm_table(renderers, frames: int, scenario: str = SWARM_SCENARIO, size=SWA
           f"{'fps':>6} {'CPU ms/frame':>13} {'open s':>7}")
     rows = []
     for renderer in renderers:
-        for n_p in particles:
-            try:
-                r = time_swarm(renderer, scenario, size, frames, n_p)
-            except RenderBackendError as err:
-                print(f"{renderer:8} skipped: {err}")
-                break
-            rows.append({"renderer": renderer, "particles": n_p, **r})
-            print(f"{renderer:8} {r['agents']:>6} {r['agents_as']:>8} {n_p:>9} "
-                  f"{r['ms_per_frame']:>9.1f} {1e3 / r['ms_per_frame']:>6.1f} "
-                  f"{r['cpu_ms_per_frame']:>13.1f} {r['open_s']:>7.2f}", flush=True)
+        rows += _particle_rows(
+            renderer, particles, lambda n_p: time_swarm(renderer, scenario, size, frames, n_p),
+            lambda n_p, r: (f"{renderer:8} {r['agents']:>6} {r['agents_as']:>8} {n_p:>9} "
+                            f"{r['ms_per_frame']:>9.1f} {1e3 / r['ms_per_frame']:>6.1f} "
+                            f"{r['cpu_ms_per_frame']:>13.1f} {r['open_s']:>7.2f}"))
     return rows
 
 
@@ -217,9 +229,9 @@ def time_rerender(run_dir: Path, renderer: str, size, fps: int, jobs: int) -> di
     frames = plan_frames(rep, fps, None, None).count
 
     def cpu() -> float:
-        return sum(getattr(resource.getrusage(who), f) for who in
-                   (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN)
-                   for f in ("ru_utime", "ru_stime"))
+        usages = [resource.getrusage(who) for who in
+                  (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN)]
+        return sum(u.ru_utime + u.ru_stime for u in usages)
 
     c0, t0 = cpu(), time.perf_counter()
     path = rerender(run_dir, size=size, fps=fps, renderer=renderer, jobs=jobs)
@@ -259,16 +271,13 @@ def frame_table(renderers, sizes, particles, frames: int, n_agents: int) -> list
           f"{'images':>7} {'view image ms':>14}")
     for renderer in renderers:
         for size in sizes:
-            for n_p in particles:
-                try:
-                    r = time_renderer(renderer, size, n_p, frames, n_agents)
-                except RenderBackendError as err:
-                    print(f"{renderer:8} skipped: {err}")
-                    break
-                rows.append({"renderer": renderer, "size": size, "particles": n_p, **r})
-                print(f"{renderer:8} {size[0]:>4}x{size[1]:<4} {n_p:>9} "
-                      f"{r['ms_per_frame']:>9.1f} {1e3 / r['ms_per_frame']:>6.1f} "
-                      f"{r['images_per_frame']:>7.1f} {r['view_image_ms']:>14.1f}", flush=True)
+            rows += _particle_rows(
+                renderer, particles,
+                lambda n_p: time_renderer(renderer, size, n_p, frames, n_agents),
+                lambda n_p, r: (f"{renderer:8} {size[0]:>4}x{size[1]:<4} {n_p:>9} "
+                                f"{r['ms_per_frame']:>9.1f} {1e3 / r['ms_per_frame']:>6.1f} "
+                                f"{r['images_per_frame']:>7.1f} {r['view_image_ms']:>14.1f}"),
+                size=size)
     return rows
 
 
