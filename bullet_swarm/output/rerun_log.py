@@ -46,8 +46,12 @@ from __future__ import annotations
 
 import importlib
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from bullet_swarm.method.avoidance import AvoidanceRows
 
 INSTALL_HINT = 'pip install "bullet_swarm[viz]"  (or: pip install rerun-sdk)'
 TRAIL_TICKS = 60
@@ -246,12 +250,14 @@ class RerunRecorder:
             rec.log("/world/reference", rr.Points3D(
                 ref[:, :, :3].reshape(-1, 3), colors=np.repeat(pale, ref.shape[1], axis=0),
                 radii=0.006))
-        rows = info.rows
+        # The loop's rows (bullet_swarm.method.avoidance.AvoidanceRows, shapes checked by
+        # the loop: offsets (n, N, M)), or None for a tick without them.
+        rows: AvoidanceRows | None = info.rows
+        has_rows = rows is not None and rows.offsets.shape[2] > 0
         flip = np.array([1.0, -1.0])
         for i, name in enumerate(self.names):
             base = f"/velocity/{name}"
-            if rows is not None and getattr(rows, "offsets", None) is not None \
-                    and rows.offsets.ndim == 3 and rows.offsets.shape[2] > 0:
+            if has_rows:
                 segs, mid, unit = halfplane_segments(rows.normals[i, 0], rows.offsets[i, 0],
                                                      1.5 * self.v_max, v_z=start[i, 5])
                 rec.log(f"{base}/halfplanes", rr.LineStrips2D(
