@@ -174,10 +174,7 @@ class WakeAvoidance(AvoidanceMethod):
         pair's three pieces (:data:`PIECES`); an agent keeps the ``max_neighbours`` pieces its
         relative position is closest to now (smallest gap), ties by neighbour then piece."""
         i, j, _ = pairs_within(p[:, :2], config.neighbour_radius_m)
-        k = len(PIECES)
-        i, j = np.repeat(i, k), np.repeat(j, k)
-        piece = np.tile(np.arange(k), len(i) // k)
-        gap, _ = geo.gap_and_normal(p[j] - p[i], i, j, piece)
+        i, j, piece, gap = _candidates(geo, p[j] - p[i], i, j)
         # seen from j the pair has the same gaps, the cones' labels swapped (1 <-> 2)
         mirror = np.array([0, 2, 1])[piece]
         return _pack(len(p), np.r_[i, j], np.r_[j, i], np.r_[piece, mirror], np.r_[gap, gap],
@@ -193,11 +190,16 @@ class WakeAvoidance(AvoidanceMethod):
         return self._slots(len(p), i, j, p, view, geo, config)
 
     def _slots(self, n, i, j, p, view, geo, config):
-        k = len(PIECES)
-        i, j = np.repeat(i, k), np.repeat(j, k)
-        piece = np.tile(np.arange(k), len(i) // k)
-        gap, _ = geo.gap_and_normal(view.positions_m[i, j] - p[i], i, j, piece)
+        i, j, piece, gap = _candidates(geo, view.positions_m[i, j] - p[i], i, j)
         return _pack(n, i, j, piece, gap, config.max_neighbours)
+
+
+def _candidates(geo: PairGeometry, y, i, j):
+    """Each pair (i, j) of relative position y = p_j − p_i (P, 3) with each of its pieces
+    (:data:`PIECES`): (i, j, piece, gap), (3P,) each, pair-major."""
+    k = len(PIECES)
+    gap, _ = geo.gap_and_normal(y[:, None, :], i[:, None], j[:, None], np.arange(k))
+    return np.repeat(i, k), np.repeat(j, k), np.tile(np.arange(k), len(i)), gap.ravel()
 
 
 def _pack(n: int, i, j, piece, gap, m: int):
@@ -206,6 +208,19 @@ def _pack(n: int, i, j, piece, gap, m: int):
     nbrs, pieces_ = np.full((n, m), -1, dtype=np.int64), np.zeros((n, m), dtype=np.int64)
     if len(i) == 0:
         return nbrs, pieces_
+    # only the candidates whose gap is within agent i's m-th smallest can be kept (ties
+    # included): the full order (i, gap, j, piece) is taken among those alone
+    # (a 16-bit key takes numpy's radix sort)
+    by_i = np.argsort(i.astype(np.int16 if n <= np.iinfo(np.int16).max else np.int64),
+                      kind="stable")
+    i_sorted = i[by_i]
+    start = np.searchsorted(i_sorted, np.arange(n))
+    dense = np.full((n, int(np.bincount(i, minlength=n).max())), np.inf)
+    dense[i_sorted, np.arange(len(i)) - start[i_sorted]] = gap[by_i]
+    kth = min(m, dense.shape[1]) - 1
+    cut = np.partition(dense, kth, axis=1)[:, kth]
+    near = by_i[~(gap[by_i] > cut[i_sorted])]  # NaN never drops a candidate
+    i, j, piece, gap = i[near], j[near], piece[near], gap[near]
     order = np.lexsort((piece, j, gap, i))
     i, j, piece = i[order], j[order], piece[order]
     rank = np.arange(len(i)) - np.searchsorted(i, np.arange(n))[i]
@@ -254,27 +269,33 @@ class PairGeometry:
         normal m (..., 3) at the closest point, in y's space; i, j, piece broadcast against
         y[..., 0]. The pair seen from j (−y, the cones' labels swapped) gets the same gap and
         −m."""
-        i, j, piece = np.broadcast_arrays(i, j, piece, y[..., 0])[:3]
+        # the piece's figures depend on the pair only: computed at the pairs' own shape and
+        # broadcast against y's steps by the arithmetic (the same numbers, fewer of them)
+        i, j, piece = np.broadcast_arrays(i, j, piece)
         r = self.radii[i] + self.radii[j]
         tan = self.scatter_tan
-        a_ji, h_ji = wake_shape.pieces(self.tips[j], self.heights[j], self.tips[i],
-                                       self.band[self.kinds[j], self.kinds[i]], r, tan)
-        a_ij, h_ij = wake_shape.pieces(self.tips[i], self.heights[i], self.tips[j],
-                                       self.band[self.kinds[i], self.kinds[j]], r, tan)
+        tip_i, tip_j = self.tips[i], self.tips[j]
+        kind_i, kind_j = self.kinds[i], self.kinds[j]
+        a_ji, h_ji = wake_shape.pieces(tip_j, self.heights[j], tip_i,
+                                       self.band[kind_j, kind_i], r, tan)
+        a_ij, h_ij = wake_shape.pieces(tip_i, self.heights[i], tip_j,
+                                       self.band[kind_i, kind_j], r, tan)
         cyl, below_j = piece == 0, piece == 1
         sz = np.where(piece == 2, -1.0, 1.0)   # the cone below i measures depth downwards
-        zeta = sz * y[..., 2]
         c0 = np.where(cyl, r, np.where(below_j, a_ji, a_ij))
         slope = np.where(cyl, 0.0, tan)
         lo = np.where(cyl, -h_ij, 0.0)
         hi = np.where(cyl | below_j, h_ji, h_ij)
-        rho = np.hypot(y[..., 0], y[..., 1])
+        side = np.where(j > i, 1.0, -1.0)
+        y0, y1 = y[..., 0], y[..., 1]
+        zeta = sz * y[..., 2]
+        rho = np.hypot(y0, y1)
         gap, n_rho, n_zeta = wake_shape.frustum_gap(rho, zeta, c0, slope, lo, hi)
         # horizontal direction from i to j; on the axis, ±x by index (antisymmetric)
         ok = rho > 1e-12
         safe = np.where(ok, rho, 1.0)
-        ex = np.where(ok, y[..., 0] / safe, np.where(j > i, 1.0, -1.0))
-        ey = np.where(ok, y[..., 1] / safe, 0.0)
+        ex = np.where(ok, y0 / safe, side)
+        ey = np.where(ok, y1 / safe, 0.0)
         return gap, np.stack([n_rho * ex, n_rho * ey, n_zeta * sz], axis=-1)
 
 
