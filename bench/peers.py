@@ -40,9 +40,12 @@ from pathlib import Path
 
 import numpy as np
 
+from bullet_swarm.config import MPCConfig
+from bullet_swarm.scenario import Scenario
+
 HERE = Path(__file__).resolve().parent
-PHYSICS_HZ = 240
-CONTROL_PERIOD_S = 0.05           # our control tick (mpc.T_s's default), and PyFlyt's setpoints
+PHYSICS_HZ = Scenario().physics_hz  # our physics rate (the scenarios' default), and PyFlyt's
+CONTROL_PERIOD_S = MPCConfig().T_s  # our control tick (mpc.T_s's default), and PyFlyt's setpoints
 RING_SPACING_M = 0.45
 RING_HEIGHT_M = 1.0
 PYFLYT_POSITION_MODE = 7          # PyFlyt QuadX: setpoint (x, y, yaw, z), cascaded PID
@@ -84,7 +87,7 @@ def grid_positions(n: int) -> np.ndarray:
 def ours_hover(n: int, seconds: float) -> dict:
     sys.path.insert(0, str(HERE))
     from hover_speed import hover_timing
-    rtf, _, setup_s = hover_timing(n, seconds, float(PHYSICS_HZ), CONTROL_PERIOD_S)
+    rtf, _, setup_s = hover_timing(n, seconds, PHYSICS_HZ, CONTROL_PERIOD_S)
     return {"rtf": rtf, "setup_s": setup_s}
 
 
@@ -112,7 +115,8 @@ def pyflyt(n: int, seconds: float, workload: str, v_mps: float) -> dict:
     t0 = time.perf_counter()
     with _quiet_stdout():                # it prints cursor moves, PyBullet its argv[0]
         env = Aviary(start_pos=start, start_orn=np.zeros((n, 3)), drone_type="quadx",
-                     drone_options={"control_hz": PHYSICS_HZ}, physics_hz=PHYSICS_HZ,
+                     drone_options={"control_hz": round(PHYSICS_HZ)},   # PyFlyt's are int
+                     physics_hz=round(PHYSICS_HZ),
                      render=False, seed=1)
     env.set_mode(PYFLYT_POSITION_MODE)
     steps_per_period = round(CONTROL_PERIOD_S * PHYSICS_HZ)   # Aviary.step = 1 physics step
@@ -214,7 +218,7 @@ def main() -> None:
         return f" ({bad[0]})" if bad else ""
 
     print(f"# {machine()}; {versions()}; {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}")
-    print(f"# {args.seconds:g} s simulated per run, {PHYSICS_HZ} Hz physics, median of "
+    print(f"# {args.seconds:g} s simulated per run, {PHYSICS_HZ:g} Hz physics, median of "
           f"{args.repeat} interleaved runs; real-time factor of the stepping loop (setup apart)")
     print("| workload | drones | bullet_swarm | PyFlyt | ratio | setup s (ours / PyFlyt) |")
     print("|---|---:|---:|---:|---:|---:|")

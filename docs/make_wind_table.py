@@ -3,12 +3,12 @@ drift the advection predicts: the table of docs/downwash.md ("Wind").
 
 A Crazyflie 2.1 hovers at z = 3 m, held level and in place (its base is put back every physics
 step, so its jet points straight down whatever the drag: the drift is the air's alone), in a
-steady wind W along +x. Every 0.05 s from 0.5 s to ``--seconds``, the particles it emitted
-that lie in horizontal slabs 0.1 m thick centred 0.5, 1 and 2 m below it are collected; the
-measured drift is their mean x offset from the drone (the spread is the standard deviation of
-those offsets). The prediction is W·t(depth), t the jet's travel time to that depth from the
-jet laws (docs/downwash.md: u0 = 2 v_i, s_c = B·sqrt(4J/(πρ))/u0, t = (s² + s_c²)/(2 u0 s_c)
-beyond the core), for the rotor thrust measured in the run.
+steady wind W along +x. Every control tick (0.05 s) from 0.5 s to ``--seconds``, the particles
+it emitted that lie in horizontal slabs 0.1 m thick centred 0.5, 1 and 2 m below it are
+collected; the measured drift is their mean x offset from the drone (the spread is the standard
+deviation of those offsets). The prediction is W·t(depth), t the jet's travel time to that
+depth from the jet laws (docs/downwash.md: u0 = 2 v_i, s_c = B·sqrt(4J/(πρ))/u0,
+t = (s² + s_c²)/(2 u0 s_c) beyond the core), for the rotor thrust measured in the run.
 
     python docs/make_wind_table.py            # prints the Markdown table (about 10 s)
 """
@@ -21,18 +21,22 @@ import math
 import numpy as np
 import pybullet as p
 
+from bullet_swarm.config import MPCConfig
 from bullet_swarm.models.quadrotor import CrazyflieParams, QuadrotorFleet
 from bullet_swarm.physics.downwash import DownwashParams
 from bullet_swarm.physics.downwash.particles import EMITTER
 from bullet_swarm.physics.downwash.system import ParticleSystem
 from bullet_swarm.physics.wind import Wind, WindConfig
 from bullet_swarm.physics.world import World, agent_colors
+from bullet_swarm.scenario import Scenario
 
 WINDS_MPS = (0.5, 1.0, 2.0)
 DEPTHS_M = (0.5, 1.0, 2.0)
 HEIGHT_M = 3.0
 SLAB_M = 0.1
-HZ = 240.0
+HZ = Scenario().physics_hz       # the scenarios' physics rate, Hz
+TICK_S = MPCConfig().T_s          # the sampling period: the control tick (mpc.T_s's default), s
+SETTLE_S = 0.5                    # the wake forms before the first sample, s
 
 
 class Hold:
@@ -78,9 +82,9 @@ def measure(wind_mps: float, seconds: float, seed: int = 0) -> dict:
         system = ParticleSystem(world, fleet, dw, seed=seed)
         fleet.add_force_source(system)
         found = {d: [] for d in DEPTHS_M}
-        for tick in range(int(round(seconds / 0.05))):
-            fleet.step(np.zeros((1, 3)), 0.05)
-            if tick < 10:
+        for tick in range(int(round(seconds / TICK_S))):
+            fleet.step(np.zeros((1, 3)), TICK_S)
+            if tick < round(SETTLE_S / TICK_S):
                 continue
             parts = system.particles
             xyz = parts.positions_m()[parts.field(EMITTER)[parts.live()] == 0]
