@@ -246,12 +246,15 @@ class AgentMPC:
         if single:
             x0, x_ref, u_prev = x0[None], np.asarray(x_ref, float)[None], np.asarray(u_prev)[None]
             normals, offsets = np.asarray(normals, float)[None], np.asarray(offsets, float)[None]
-        out = self._casadi_data(*self.qp_numbers(x0, x_ref, normals, offsets, u_prev))
+        out = self.casadi_data(*self.qp_numbers(x0, x_ref, normals, offsets, u_prev))
         return tuple(o[0] for o in out) if single else out
 
-    def _casadi_data(self, g, v_lo, v_hi, nrm, low):
-        """The structured numbers of :meth:`qp_numbers` in CasADi's form: g, the nonzeros of
-        A, lba, uba."""
+    def casadi_data(self, g, v_lo, v_hi, nrm, low):
+        """The structured numbers of a batch of QPs (what :meth:`qp_numbers` returns, with
+        the batch axis b) in the CasADi solver's form: g (b, nz), the nonzeros of A (b, nnz,
+        CasADi's order), lba and uba (b, rows); what :meth:`pack` takes (one agent's
+        row each) and :meth:`feasible` checks against. :class:`SwarmMPC` packs a whole
+        swarm's numbers this way for its mapped solver."""
         b, n = len(g), self.horizon
         a_nz = np.tile(self._a_nz_base, (b, 1))
         n_orca = n * self.rows if self.n_slack else 0
@@ -385,7 +388,7 @@ class AgentMPC:
         ok = status >= 0
         if not ok.all():
             for i in np.flatnonzero(~ok):
-                one = self._casadi_data(*self.qp_numbers(
+                one = self.casadi_data(*self.qp_numbers(
                     *(np.asarray(a)[i:i + 1] for a in (x0, x_ref, normals, offsets, u_prev))))
                 packed = np.zeros(self.parameter_size)
                 self.pack(packed, *(a[0] for a in one), np.zeros(self.solution_size))
@@ -532,7 +535,7 @@ class SwarmMPC:
             self._Z[:] = z
         else:
             numbers = a.qp_numbers(x0, x_ref, normals, offsets, u_prev)
-            g, a_nz, lba, uba = a._casadi_data(*numbers)
+            g, a_nz, lba, uba = a.casadi_data(*numbers)
             a.pack(self._P, g, a_nz, lba, uba, self._Z)  # previous solutions as warm starts
             t0 = time.perf_counter()
             try:
