@@ -26,6 +26,7 @@ from bullet_swarm.method.avoidance import NeighbourView, ORCA_2D, swarm_rows
 from bullet_swarm.method.orca import orca_halfplanes, propagate_constant_velocity
 from bullet_swarm.models.quadrotor import CrazyflieParams
 from bullet_swarm.sense import faults
+from bullet_swarm.sense.config import FaultEvent
 from bullet_swarm.sim import loop as sim
 from bullet_swarm.sim import metrics
 
@@ -111,6 +112,40 @@ def test_rotor_loss_needs_rotors():
         scenario.from_dict(table, "x.toml")
     table["model"] = "quadrotor"
     assert scenario.from_dict(table).faults[0].kind == "rotor_loss"
+
+
+def test_a_fault_that_would_never_start_is_refused_and_every_one_that_starts_is_allowed():
+    """The scenario refuses exactly the fault times that no control tick of the run starts:
+    the ticks t = k·T_s, k < duration_s / T_s, run through the fault schedule."""
+    table = scenario.to_dict(scenario.load("paper_motion_8"))
+    table["duration_s"] = 2.0
+    dt = table["mpc"]["T_s"]
+    ticks = round(table["duration_s"] / dt)
+    p = np.zeros((table["agents"]["count"], 3))
+    for time_s in (0.0, 1.0, 1.95, 1.975, 1.976, 2.0, 2.5, 60.0):
+        fault = FaultEvent(time_s=time_s, agent=1, kind="freeze")
+        schedule = faults.FaultSchedule((fault,), len(p))
+        starts = any(schedule.update(k * dt, p, dt) for k in range(ticks))
+        table["faults"] = [{"time_s": time_s, "agent": 1, "kind": "freeze"}]
+        if starts:
+            assert scenario.from_dict(table, "x.toml").faults[0].time_s == time_s
+        else:
+            with pytest.raises(ScenarioError, match=rf"^x\.toml: faults\[0\]\.time_s = "
+                                                    rf"{time_s}: must be at most 1\.975 s, or "
+                                                    r"the fault never starts"):
+                scenario.from_dict(table, "x.toml")
+        assert starts == (time_s <= 1.975), time_s       # the last tick, 1.95 s, + T_s/2
+
+
+def test_a_silent_fault_needs_messages_to_stop():
+    table = scenario.to_dict(scenario.load("paper_motion_8"))
+    table["faults"] = [{"time_s": 1.0, "agent": 2, "kind": "silent"}]
+    assert not table["comms"]["enabled"]
+    with pytest.raises(ScenarioError, match=r"^x\.toml: faults\[0\]\.kind = 'silent': needs "
+                                            r"comms\.enabled = true"):
+        scenario.from_dict(table, "x.toml")
+    table["comms"]["enabled"] = True
+    assert scenario.from_dict(table).faults[0].kind == "silent"
 
 
 # ----------------------------------------------------------------------------- a crossing

@@ -114,19 +114,39 @@ class FaultEvent(Section):
 
 def check_scenario(sc) -> None:
     """The rules of these sections that involve the rest of the scenario (``sc``: a
-    bullet_swarm.scenario.Scenario): fault agents that exist, rotor loss only for a model
-    with rotors, a broadcast rate the control ticks can carry, an avoidance method that takes
-    the agents' views. Raises ScenarioError."""
+    bullet_swarm.scenario.Scenario): fault agents that exist, faults that start before the
+    run ends, rotor loss only for a model with rotors, silence only with messages to stop, a
+    broadcast rate the control ticks can carry, an avoidance method that takes the agents'
+    views. Raises ScenarioError."""
     from bullet_swarm import registry
     file, n = PYTHON_SOURCE, sc.agents.count
+    # The run's control ticks are at t = k·T_s, k < round(duration_s / T_s) (sim/loop.py), and
+    # a fault starts at the first tick with t >= time_s − T_s/2 (sense/faults.py): a later
+    # fault would never start. Compared as the schedule compares (t + T_s/2).
+    dt = sc.mpc.T_s
+    ticks = int(round(sc.duration_s / dt))
+    last_tick_s = (ticks - 1) * dt
+    latest_s = last_tick_s + 0.5 * dt
+    run = f"this run (duration_s = {sc.duration_s:g} s, mpc.T_s = {dt:g} s)"
+    too_late = (f"must be at most {latest_s:g} s, or the fault never starts: a fault starts "
+                f"at the control tick nearest its time, and the last control tick of {run} is "
+                f"at {last_tick_s:g} s" if ticks else
+                f"the fault never starts: {run} has no control tick")
     for k, fault in enumerate(sc.faults):
         if fault.agent >= n:
             raise ScenarioError(file, f"faults[{k}].agent", fault.agent,
                                 f"must be an agent index below agents.count = {n}")
+        if fault.time_s > latest_s:
+            raise ScenarioError(file, f"faults[{k}].time_s", fault.time_s, too_late)
         if fault.kind == "rotor_loss" and not registry.MODELS.get(sc.model).rotors:
             raise ScenarioError(file, f"faults[{k}].kind", fault.kind,
                                 f"needs a model with rotors (model = 'quadrotor'); model "
                                 f"{sc.model!r} has none to lose")
+        if fault.kind == "silent" and not sc.comms.enabled:
+            raise ScenarioError(file, f"faults[{k}].kind", fault.kind,
+                                "needs comms.enabled = true: with [comms] off every agent "
+                                "knows the others' states without messages, so a drone that "
+                                "stops sending them changes nothing")
     if sc.comms.enabled and sc.comms.rate_hz * sc.mpc.T_s > 1.0 + 1e-9:
         raise ScenarioError(file, "comms.rate_hz", sc.comms.rate_hz,
                             f"must be at most the control rate 1/mpc.T_s = "
