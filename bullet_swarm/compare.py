@@ -31,6 +31,8 @@ COLUMNS = [
     ("downwash_impulse_total_Ns", "downwash impulse received (mN·s)", 1e3, "{:.2f}"),
     ("downwash_hit_time_s", "time under downwash (s)", 1.0, "{:.2f}"),
     ("downwash_altitude_loss_max_m", "worst altitude loss under downwash (cm)", 1e2, "{:.1f}"),
+    ("wake_band_time_s", "time in another's wake band (s)", 1.0, "{:.2f}"),
+    ("stalled_agents", "agents stalled > 10 s", 1.0, "{:d}"),
     ("path_error_mean_m", "path error mean (cm)", 1e2, "{:.1f}"),
     ("path_error_p95_m", "path error p95 (cm)", 1e2, "{:.1f}"),
     ("path_error_free_p95_m", "path error p95 outside jams (cm)", 1e2, "{:.1f}"),

@@ -114,6 +114,9 @@ def summary_table(summary: dict) -> str:
         ("min horizontal distance", _fmt(summary.get("min_horizontal_distance_m"), " m")),
         ("min 3D distance", _fmt(summary.get("min_distance_3d_m"), " m")),
         ("vertical-overlap time", _fmt(summary.get("vertical_overlap_time_s"), " s")),
+        ("time in another's wake band", _fmt(summary.get("wake_band_time_s"), " s")),
+        ("agents stalled > 10 s (longest)",
+         f"{_fmt(summary.get('stalled_agents'))} ({_fmt(summary.get('stall_time_max_s'), ' s')})"),
         ("path error mean / p95 / max",
          " / ".join(_fmt(summary.get(k), " m") for k in
                     ("path_error_mean_m", "path_error_p95_m", "path_error_max_m"))),

@@ -380,3 +380,54 @@ def test_an_interrupted_tick_without_mpc_time_is_left_out():
     assert s["mpc_time_max_s"] == pytest.approx(1e-3)
     assert finite_or_none(s)
     json.dumps(s, allow_nan=False)
+
+
+# ----- deadlocks: agents stalled for more than STALL_WINDOW_S -----
+
+V_R = 0.1  # m/s, the field speed of every shipped scenario: the stall bound is 0.25 m in 10 s
+
+
+def _line(speeds_mps, seconds: float):
+    """Positions (T, n, 3) of agents flying along x at constant speeds, 1 m up."""
+    t = DT * np.arange(int(round(seconds / DT)))
+    pos = np.zeros((len(t), len(speeds_mps), 3))
+    pos[..., 0] = t[:, None] * np.asarray(speeds_mps)[None, :]
+    pos[..., 1] = np.arange(len(speeds_mps))[None, :]
+    pos[..., 2] = 1.0
+    return pos
+
+
+def test_stalls_count_the_agents_that_made_no_headway_for_a_window():
+    # 30 s: at v_r, at a third of v_r (0.033 m/s: 0.33 m per 10 s > 0.25 m), at a fifth of
+    # it (0.2 m per 10 s < 0.25 m: stalled from its first window to the end), standing still
+    pos = _line([V_R, V_R / 3, V_R / 5, 0.0], 30.0)
+    out = metrics.stalls(pos, DT, V_R)
+    assert out["stalled_agents"] == 2
+    # the two stall the whole 30 s: the windows ending at ticks 200 .. 599, 10 s + 399 ticks
+    assert out["stall_time_max_s"] == pytest.approx(10.0 + 399 * DT)
+    # a pause from 10 s to 22 s in an agent that otherwise flies at v_r: a window [t - 10, t]
+    # holds under 0.25 m of flight when it overlaps the pause by over 7.5 s, i.e. for window
+    # ends t in (17.5, 24.5) s; the stall is what those windows cover: 7.5 .. 24.5 s, 17 s
+    pos = _line([V_R], 40.0)
+    t = DT * np.arange(len(pos))
+    x = np.where(t < 10.0, V_R * t, np.where(t < 22.0, V_R * 10.0, V_R * (t - 12.0)))
+    pos[:, 0, 0] = x
+    out = metrics.stalls(pos, DT, V_R)
+    assert out["stalled_agents"] == 1
+    assert out["stall_time_max_s"] == pytest.approx(17.0, abs=2 * DT)
+    # a pause of 7 s leaves at least 3 s (0.3 m) of flight in every window: no stall
+    pos[:, 0, 0] = np.where(t < 10.0, V_R * t, np.where(t < 17.0, V_R * 10.0, V_R * (t - 7.0)))
+    assert metrics.stalls(pos, DT, V_R)["stalled_agents"] == 0
+
+
+def test_stalls_leave_out_crashed_drones_and_short_runs():
+    pos = _line([0.0, V_R], 30.0)
+    flying = np.ones(pos.shape[:2], dtype=bool)
+    flying[50:, 0] = False                      # on the ground from 2.5 s on
+    assert metrics.stalls(pos, DT, V_R)["stalled_agents"] == 1
+    assert metrics.stalls(pos, DT, V_R, flying)["stalled_agents"] == 0
+    short = _line([0.0], 9.0)                   # no whole window: nothing can be said
+    assert metrics.stalls(short, DT, V_R) == {"stalled_agents": 0, "stall_time_max_s": 0.0}
+    s = metrics.summarise(make_log(pos), R_FP, DT, reference_speed_mps=V_R)
+    assert s["stalled_agents"] == 1 and s["stall_time_max_s"] == pytest.approx(
+        10.0 + (len(pos) - 201) * DT)

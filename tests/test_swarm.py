@@ -87,6 +87,13 @@ def test_the_right_hand_rule_breaks_the_head_on_deadlock(runs, paper, seed):
     free = laps(runs[("orca2d", seed)].log, directions)
     assert free.min() > 5 * STALLED_LAPS, free
     assert stuck.summary["vertical_overlap_time_s"] == 0.0
+    # the summary's deadlock metric (metrics.stalls, net headway per 10 s window) counts at
+    # least the agents the laps call stalled; the stalls with the rule (slow passes through
+    # jams) are far shorter
+    assert stuck.summary["stalled_agents"] >= (laps(stuck.log, directions)
+                                               < STALLED_LAPS).sum() >= 1
+    assert stuck.summary["stall_time_max_s"] > 1.5 * runs[("orca2d", seed)].summary[
+        "stall_time_max_s"]
 
 
 @pytest.mark.parametrize("seed", SEEDS)

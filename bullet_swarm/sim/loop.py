@@ -28,6 +28,7 @@ from bullet_swarm.scenario import Scenario
 from bullet_swarm.sense import layer as sense
 from bullet_swarm.sim import metrics, signals
 from bullet_swarm.sim.log import TrajectoryLog
+from bullet_swarm.sim.wake_band import WakeRegions
 
 
 @dataclass
@@ -291,8 +292,9 @@ def simulate(sc: Scenario, *, progress: bool = True,
     except KeyboardInterrupt as exc:
         interrupted, stopped_by = True, signals.signal_name(exc)
     arrays = log.arrays()
-    summary = metrics.summarise(arrays, footprint_m, dt,
-                                exclude_crashed=bool(sc.faults))
+    regions = WakeRegions.of(sc.airframes(), sc.downwash, sc.avoidance.wake_force_fraction)
+    summary = metrics.summarise(arrays, footprint_m, dt, exclude_crashed=bool(sc.faults),
+                                wake_regions=regions, reference_speed_mps=sc.field.v_r_mps)
     summary["downwash"] = particles is not None
     summary["interrupted"] = interrupted
     summary["stopped_by"] = stopped_by  # the signal's name (SIGINT, SIGTERM, SIGHUP) or None

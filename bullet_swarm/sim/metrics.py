@@ -9,6 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from bullet_swarm.method.mpc import SLACK_ACTIVE_MPS
+from bullet_swarm.sim import wake_band
 
 # Path-following statistics start, per agent, when it first comes this close to the curve
 # (its initial convergence), or at CONVERGENCE_CAP_S if it has not converged by then, so an
@@ -327,8 +328,43 @@ def fault_metrics(log: dict, faults, footprint_radius_m, dt_s: float,
     return out
 
 
+#: An agent is stalled at t when its centre has moved (net, 3D) less than STALL_FRACTION of
+#: what the field's speed v_r would carry it over the STALL_WINDOW_S before t (0.25 m at the
+#: packaged scenarios' 0.1 m/s): an agent that follows the field, even at a third of its
+#: speed, is never stalled; one held in a jam or a deadlock for 10 s is.
+STALL_WINDOW_S = 10.0
+STALL_FRACTION = 0.25
+
+
+def stalls(positions_m: np.ndarray, dt_s: float, speed_mps: float,
+           flying: np.ndarray | None = None) -> dict:
+    """Deadlocks: ``stalled_agents``, the agents stalled at some tick, i.e. that made less
+    than STALL_FRACTION × ``speed_mps`` × STALL_WINDOW_S of headway in some window; and
+    ``stall_time_max_s``, the longest stall: the longest stretch of time covered by one
+    agent's consecutive stalled windows (0 if none; a pause of P s at the field's speed
+    gives P + 5 s, the windows reaching into the flight on each side). Positions
+    (T, n, 3) m; ``flying`` (T, n): only windows whose two ends are flying count (a crashed
+    drone is not stalled)."""
+    ticks, n = positions_m.shape[:2]
+    w = int(round(STALL_WINDOW_S / dt_s))
+    if ticks <= w or n == 0:
+        return {"stalled_agents": 0, "stall_time_max_s": 0.0}
+    moved = np.linalg.norm(positions_m[w:] - positions_m[:-w], axis=-1)
+    stalled = moved < STALL_FRACTION * speed_mps * STALL_WINDOW_S  # (T - w, n): at its end
+    if flying is not None:
+        stalled &= flying[w:] & flying[:-w]
+    edges = np.diff(np.pad(stalled, ((1, 1), (0, 0))).astype(np.int8), axis=0).T  # (n, ·)
+    _, start = np.nonzero(edges == 1)                         # runs in order, agent by agent
+    _, end = np.nonzero(edges == -1)
+    longest = int((end - start).max()) if len(start) else 0
+    return {"stalled_agents": int(stalled.any(axis=0).sum()),
+            "stall_time_max_s": float((longest - 1 + w) * dt_s) if longest else 0.0}
+
+
 def summarise(log: dict, footprint_radius_m, dt_s: float,
-              exclude_crashed: bool = False) -> dict:
+              exclude_crashed: bool = False,
+              wake_regions: wake_band.WakeRegions | None = None,
+              reference_speed_mps: float | None = None) -> dict:
     """All metrics of a run from its log (see ``log.TrajectoryLog.arrays`` for the keys).
     ``footprint_radius_m``: one number, or (n,) one per agent (mixed airframes: a pair
     overlaps below the sum of its two radii).
@@ -339,7 +375,11 @@ def summarise(log: dict, footprint_radius_m, dt_s: float,
     stays, and includes its fall if it was hit while falling), and the
     crashes are listed under ``crashed`` (empty list: none). Without it the metrics are
     those of every drone wherever it is, as before faults existed (a drone the downwash
-    knocks to the ground still counts)."""
+    knocks to the ground still counts).
+
+    ``wake_regions`` (the fleet's, bullet_swarm/sim/wake_band.py): adds the wake-band time
+    (``wake_band_time_s``, ``wake_band_pair_time_s``); ``reference_speed_mps`` (the field's
+    v_r): adds the deadlocks (:func:`stalls`)."""
     pos = log["positions_m"]
     t = log["t_s"]
     out: dict = {"duration_s": float(t[-1] + dt_s) if len(t) else 0.0,
@@ -354,6 +394,12 @@ def summarise(log: dict, footprint_radius_m, dt_s: float,
     if pos.shape[1] > 1 and len(t):
         pairs_out, jam = pair_metrics(t, scene, footprint_radius_m, dt_s)
         out.update(pairs_out)
+        if wake_regions is not None:
+            ticks, n = scene.shape[:2]
+            out.update(wake_band.wake_band_metrics(
+                scene, wake_regions, dt_s, dense=ticks * n * (n - 1) // 2 <= DENSE_PAIR_LIMIT))
+    if reference_speed_mps is not None:
+        out.update(stalls(pos, dt_s, reference_speed_mps, flying))
     out.update(path_following(t, log["curve_distance_m"], flying))
     if jam is not None:
         free = jam_free(t, jam, dt_s)

@@ -1,0 +1,105 @@
+"""The wake-band metric: how long some drone flew inside another drone's wake region.
+
+The region is the one the ``wake`` avoidance method keeps drones out of (docs/method.md §3.6;
+its geometry is bullet_swarm/method/wake_shape.py, defined once there): below an upper drone u,
+within the band depth H_ul where u's jet still pushes the lower drone l with at least
+``avoidance.wake_force_fraction`` of l's weight, the lower drone's centre is inside when its
+horizontal distance from u's axis is below the cone's clearance c_ul(ζ) at its depth ζ. Here
+the cone's floor and the band's minimum depth are the two footprints (rotor-tip radii)
+f_u + f_l, the bodies themselves, not the ORCA radii a method pads them with, so the metric
+measures the same physical region whatever method flew the run.
+
+Measured on the trajectory for every run and method, with the scenario's
+``wake_force_fraction`` (default 5 %): a number that says how long a method kept a drone
+where the wake pushes it, with or without air particles in the run. This module owns
+:class:`WakeRegions` (the fleet's figures, plain data) and :func:`wake_band_metrics`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from bullet_swarm.method import wake_shape
+
+@dataclass(frozen=True)
+class WakeRegions:
+    """The wake regions of a fleet of n drones of K airframe kinds: ``kinds`` (n,) each
+    drone's kind; per kind its rotor-tip radius ``tip_m`` (K,) (the footprint), rotor-plane
+    height above the centre of mass ``rotor_height_m`` (K,); ``band_m`` (K, K) H of kind u's
+    jet on kind l (m, [u, l]); ``scatter_tan`` the tangent of the wake's edge angle."""
+
+    kinds: np.ndarray
+    tip_m: np.ndarray
+    rotor_height_m: np.ndarray
+    band_m: np.ndarray
+    scatter_tan: float
+
+    @classmethod
+    def of(cls, airframes, downwash, force_fraction: float) -> WakeRegions:
+        """From one airframe per drone (CrazyflieParams), the jet's constants
+        (DownwashParams) and the threshold fraction η of the lower drone's weight."""
+        index: dict = {}
+        kinds = np.array([index.setdefault(a, len(index)) for a in airframes], dtype=np.int64)
+        figs = [wake_shape.AirframeFigures.of(a) for a in index]
+        band = np.array([[wake_shape.band_depth_m(u, l, force_fraction, downwash.spread_sigma)
+                          for l in figs] for u in figs])
+        return cls(kinds, np.array([f.tip_radius_m for f in figs]),
+                   np.array([f.rotor_height_m for f in figs]), band,
+                   float(downwash.scatter_tan))
+
+    @property
+    def reach_m(self) -> float:
+        """The widest the region ever is (m): no pair farther apart horizontally is inside."""
+        tips = self.tip_m
+        depth = np.maximum(self.band_m, tips[:, None] + tips[None, :])
+        return float(wake_shape.cone_clearance_m(tips[:, None], self.rotor_height_m[:, None],
+                                                 tips[None, :], depth, 0.0,
+                                                 self.scatter_tan).max())
+
+    def inside(self, p_i_m: np.ndarray, p_j_m: np.ndarray, i: np.ndarray,
+               j: np.ndarray) -> np.ndarray:
+        """True where one drone of the pair (i, j) is inside the other's region, at
+        positions ``p_i_m``, ``p_j_m`` (..., 3) m of drones i and j (arrays broadcast)."""
+        zeta = p_i_m[..., 2] - p_j_m[..., 2]            # > 0: i is the upper one
+        rho = np.hypot(p_i_m[..., 0] - p_j_m[..., 0], p_i_m[..., 1] - p_j_m[..., 1])
+        ki, kj = self.kinds[i], self.kinds[j]
+        upper_i = zeta >= 0.0
+        ku, kl = np.where(upper_i, ki, kj), np.where(upper_i, kj, ki)
+        depth = np.abs(zeta)
+        floor = self.tip_m[ku] + self.tip_m[kl]
+        band = np.maximum(self.band_m[ku, kl], floor)
+        clearance = wake_shape.cone_clearance_m(self.tip_m[ku], self.rotor_height_m[ku],
+                                                self.tip_m[kl], depth, floor,
+                                                self.scatter_tan)
+        return (depth > 0.0) & (depth <= band) & (rho < clearance)
+
+
+def wake_band_metrics(positions_m: np.ndarray, regions: WakeRegions, dt_s: float,
+                      dense: bool) -> dict:
+    """``wake_band_time_s``: the time during which some drone's centre was inside another's
+    wake region (ticks × dt); ``wake_band_pair_time_s``: summed over the pairs. Positions
+    (T, n, 3) m (a drone moved out of the scene is never inside). ``dense``: every pair at
+    every tick at once, or tick by tick from the pairs within :attr:`WakeRegions.reach_m`
+    (k-d tree; for large swarms): the same numbers either way (tested); the caller chooses by
+    size (bullet_swarm/sim/metrics.py, DENSE_PAIR_LIMIT)."""
+    ticks, n = positions_m.shape[:2]
+    if n < 2 or ticks == 0:
+        return {"wake_band_time_s": 0.0, "wake_band_pair_time_s": 0.0}
+    if dense:
+        i, j = np.triu_indices(n, 1)
+        hit = regions.inside(positions_m[:, i], positions_m[:, j], i, j)
+        any_ticks, pair_ticks = int(hit.any(axis=1).sum()), int(hit.sum())
+    else:
+        from bullet_swarm.method.neighbours import pairs_within
+        reach = regions.reach_m
+        any_ticks = pair_ticks = 0
+        for p in positions_m:
+            i, j, _ = pairs_within(p[:, :2], reach)
+            if len(i):
+                k = int(regions.inside(p[i], p[j], i, j).sum())
+                pair_ticks += k
+                any_ticks += k > 0
+    return {"wake_band_time_s": float(any_ticks * dt_s),
+            "wake_band_pair_time_s": float(pair_ticks * dt_s)}

@@ -1,0 +1,137 @@
+"""The wake-band metric (bullet_swarm/sim/wake_band.py): hand-built pairs whose answer is known
+from the geometry, a brute-force computation from the airframes' public figures (the band
+depth by bisection of the jet's force, not the closed form), and the dense and the k-d tree
+paths against each other. No simulation runs here."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from bullet_swarm.method import wake_shape
+from bullet_swarm.models.quadrotor.params import QUAD250, CrazyflieParams
+from bullet_swarm.physics.downwash.params import DownwashParams
+from bullet_swarm.sim import metrics
+from bullet_swarm.sim.wake_band import WakeRegions, wake_band_metrics
+
+CF = CrazyflieParams()
+DW = DownwashParams()
+ETA = 0.05  # the default wake_force_fraction
+DT = 0.05
+
+
+def regions(frames):
+    return WakeRegions.of(frames, DW, ETA)
+
+
+def pair_log(lower_offset_m, ticks: int = 40):
+    """Two Crazyflies: one at 4 m, the other displaced by ``lower_offset_m`` (x, y, z)."""
+    pos = np.zeros((ticks, 2, 3))
+    pos[:, 0] = [0.0, 0.0, 4.0]
+    pos[:, 1] = np.add([0.0, 0.0, 4.0], lower_offset_m)
+    return pos
+
+
+@pytest.mark.parametrize("offset, inside", [
+    ((0.0, 0.0, -1.0), True),     # 1 m straight below: the jet's axis
+    ((0.2, 0.0, -2.0), True),     # 2 m below, 0.2 m aside: the cone is 0.48 m wide there,
+                                  # though the footprints (0.126 m) no longer overlap
+    ((0.5, 0.0, -1.0), False),    # 1 m below, 0.5 m aside: the cone is 0.30 m wide there
+    ((0.0, 0.0, -5.0), False),    # below the band (3.43 m for two Crazyflies at 5 %)
+    ((0.0, 0.0, 1.0), True),      # the other way round: the second drone is the upper one
+    ((0.05, 0.0, 0.0), False),    # level: no drone below the other
+])
+def test_hand_built_pairs(offset, inside):
+    pos = pair_log(offset)
+    out = wake_band_metrics(pos, regions([CF, CF]), DT, dense=True)
+    assert out["wake_band_time_s"] == pytest.approx(40 * DT if inside else 0.0)
+    assert out["wake_band_pair_time_s"] == out["wake_band_time_s"]
+    # the 2 m, 0.2 m case is in the wake band but not a vertical overlap
+    overlap = metrics.pair_metrics(DT * np.arange(40), pos, CF.footprint_radius_m, DT)[0]
+    if offset == (0.2, 0.0, -2.0):
+        assert overlap["vertical_overlap_time_s"] == 0.0
+
+
+def band_by_bisection(upper, lower) -> float:
+    """Where the jet's force on the lower drone centred below falls to η of its weight."""
+    lo, hi = 0.0, 50.0
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        f = wake_shape.jet_force_N(wake_shape.AirframeFigures.of(upper),
+                                   wake_shape.AirframeFigures.of(lower), mid, DW.spread_sigma)
+        lo, hi = (mid, hi) if f > ETA * lower.weight_N else (lo, mid)
+    return 0.5 * (lo + hi)
+
+
+def brute_inside(p_a, p_b, frame_a, frame_b, bands) -> bool:
+    """One pair from first principles: the upper drone's rotor discs reach arm + prop radius
+    from its axis, its particles leave the rotor plane within the scattering cone, and the
+    lower drone is inside while its centre is within that edge plus its own rotor tips, down
+    to the band's depth (never less than the two footprints)."""
+    (pu, fu), (pl, fl) = sorted([(p_a, frame_a), (p_b, frame_b)], key=lambda x: -x[0][2])
+    depth = pu[2] - pl[2]
+    if depth <= 0.0:
+        return False
+    floor = fu.footprint_radius_m + fl.footprint_radius_m
+    if depth > max(bands[fu.name, fl.name], floor):
+        return False
+    edge = (fu.arm_m + fu.prop_radius_m
+            + math.tan(math.radians(DW.scatter_half_angle_deg)) * (depth + fu.rotor_height_m))
+    clearance = max(floor, edge + fl.footprint_radius_m)
+    return math.hypot(pu[0] - pl[0], pu[1] - pl[1]) < clearance
+
+
+def test_against_a_brute_force_computation_with_mixed_airframes():
+    rng = np.random.default_rng([23, 11])
+    frames = [CF, QUAD250, CF, CF, QUAD250, CF]
+    bands = {(u.name, l.name): band_by_bisection(u, l) for u in (CF, QUAD250)
+             for l in (CF, QUAD250)}
+    # a bigger drone's wake reaches deeper, and deeper still over a lighter drone
+    assert bands["quad250", "crazyflie21"] > bands["crazyflie21", "crazyflie21"] > 3.0
+    reg = regions(frames)
+    n, ticks = len(frames), 300
+    pos = np.empty((ticks, n, 3))
+    pos[..., :2] = rng.uniform(-0.8, 0.8, (ticks, n, 2))
+    pos[..., 2] = rng.uniform(0.5, 12.0, (ticks, n))
+    i, j = np.triu_indices(n, 1)
+    got = reg.inside(pos[:, i], pos[:, j], i, j)
+    want = np.array([[brute_inside(pos[k, a], pos[k, b], frames[a], frames[b], bands)
+                      for a, b in zip(i, j)] for k in range(ticks)])
+    assert 0.05 < want.mean() < 0.95          # both answers are well represented
+    assert np.array_equal(got, want), np.argwhere(got != want)[:5]
+    # ...and a planted error is caught: a 5 % narrower cone changes some answers
+    narrow = WakeRegions(reg.kinds, reg.tip_m, reg.rotor_height_m, reg.band_m,
+                         0.95 * reg.scatter_tan)
+    assert not np.array_equal(narrow.inside(pos[:, i], pos[:, j], i, j), want)
+
+
+def test_dense_and_tree_paths_agree():
+    rng = np.random.default_rng([23, 12])
+    n, ticks = 40, 60
+    frames = [QUAD250 if k % 7 == 0 else CF for k in range(n)]
+    reg = regions(frames)
+    pos = np.empty((ticks, n, 3))
+    pos[..., :2] = rng.uniform(-3.0, 3.0, (ticks, n, 2))
+    pos[..., 2] = rng.uniform(0.5, 6.0, (ticks, n))
+    dense = wake_band_metrics(pos, reg, DT, dense=True)
+    tree = wake_band_metrics(pos, reg, DT, dense=False)
+    assert dense["wake_band_pair_time_s"] > 10 * DT   # many pairs inside: a real comparison
+    assert dense == tree
+    # no pair inside is farther apart horizontally than the regions' reach
+    i, j = np.triu_indices(n, 1)
+    hit = reg.inside(pos[:, i], pos[:, j], i, j)
+    rho = np.hypot(*(pos[:, i, :2] - pos[:, j, :2]).transpose(2, 0, 1))
+    assert rho[hit].max() < reg.reach_m
+
+
+def test_summary_has_the_metric_and_one_drone_has_none():
+    pos = pair_log((0.0, 0.0, -1.0))
+    log = {"t_s": DT * np.arange(40), "positions_m": pos, "curve_distance_m": np.zeros((40, 2)),
+           "curve_point_m": pos.copy(), "mpc_time_s": np.full(40, 1e-3),
+           "slack_mps": np.zeros((40, 2)), "solver_ok": np.ones((40, 2), dtype=bool)}
+    s = metrics.summarise(log, CF.footprint_radius_m, DT, wake_regions=regions([CF, CF]))
+    assert s["wake_band_time_s"] == pytest.approx(2.0)
+    one = wake_band_metrics(pos[:, :1], regions([CF]), DT, dense=True)
+    assert one == {"wake_band_time_s": 0.0, "wake_band_pair_time_s": 0.0}
