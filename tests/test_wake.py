@@ -15,6 +15,9 @@
   each other (closest horizontal approach under the footprint, smaller path error) where
   ``orca2d`` keeps them r_i + r_j apart. A light and a heavy agent meeting level: the light one
   yields more.
+- Compiled form: the compiled rows (the default) equal the numpy reference's to a tolerance
+  derived from the rounding of the lengths they are made of, on random swarms, views and
+  degenerate states; a 1 nm planted shift of one agent is caught.
 """
 
 from __future__ import annotations
@@ -27,9 +30,11 @@ import numpy as np
 import pytest
 
 import bullet_swarm as bs
+from bullet_swarm import compiled
 from bullet_swarm.config import AvoidanceConfig
 from bullet_swarm.method import wake_shape
-from bullet_swarm.method.wake import WAKE, WakeAvoidance
+from bullet_swarm.method.avoidance import NeighbourView
+from bullet_swarm.method.wake import WAKE, WakeAvoidance, slot_function
 from bullet_swarm.models.quadrotor.params import CrazyflieParams
 from bullet_swarm.physics.downwash.params import DownwashParams
 
@@ -365,3 +370,99 @@ def test_for_scenario_reads_the_fleet():
         y, c, names.index("crazyflie21", c + 1), k)[0][0]) for k in range(3))
         for g in (bound, wide)]
     assert gap[0] > 0.0 > gap[1]
+
+
+# ----- the compiled form against the numpy reference -----
+
+EPS = np.finfo(float).eps
+
+
+def compiled_excess(p, v, config, radius, horizon, dt_s, frames, view=None, shift=None):
+    """The largest |compiled − numpy| of the rows over its tolerance (≤ 1: they agree), the
+    compiled rows from the state with agent 0 moved by ``shift`` (m; the planted error).
+
+    The tolerance: the two forms make the same operations in the same order but for the
+    lengths (libm's √(a² + b²) against numpy's hypot) and the dot products' summation, each
+    within a few ulps, so every length carries an error ≤ c·ε·S, S the largest length the
+    slot's rows are made of (|y| and the pieces' figures, m). A normal (closest-point vector
+    over its length g) then errs by ≤ c·ε·(1 + S/|g|) (inside a piece it is a face's own
+    normal), an offset −m·v_i + λ(m·w₀ − g/τ') by ≤ δm·(|v_i| + |w₀|) + c·ε·(|v_i| + |w₀|
+    + S/T_s); c = 16."""
+    method = WakeAvoidance(airframes=frames)
+    reference = WakeAvoidance(airframes=frames, compiled=False)
+    want = reference.rows(p, v, config, radius, horizon, dt_s, view=view)
+    moved = p.copy()
+    if shift is not None:
+        moved[0] += shift
+    got = method.rows(moved, v, config, radius, horizon, dt_s, view=view)
+    assert np.array_equal(np.isnan(got.offsets), np.isnan(want.offsets))
+    n = len(p)
+    geo = method.geometry(n, config, radius)
+    if view is None:
+        nbrs, piece = method.neighbours(p, geo, config)
+        idx = np.where(nbrs >= 0, nbrs, 0)
+        pj, vj = p[idx], v[idx]
+    else:
+        nbrs, piece = method.view_neighbours(p, view, geo, config)
+        idx = np.where(nbrs >= 0, nbrs, 0)
+        pj = view.positions_m[np.arange(n)[:, None], idx]
+        vj = view.velocities_mps[np.arange(n)[:, None], idx]
+    lead = dt_s * np.arange(1, horizon + 1)[:, None]
+    y = (pj - p[:, None])[:, :, None] + lead * (vj - v[:, None])[:, :, None]   # (n, M, N, 3)
+    ii = np.broadcast_to(np.arange(n)[:, None], nbrs.shape)
+    gap, _ = geo.gap_and_normal(y, ii[..., None], idx[..., None], piece[..., None])
+    figures = np.abs(np.stack(geo.piece_figures(ii, idx, piece)[:4])).sum(axis=0)
+    size = np.linalg.norm(y, axis=-1) + figures[..., None]                       # S (n, M, N)
+    speed = (np.linalg.norm(v, axis=-1)[:, None] + np.linalg.norm(v[:, None] - vj, axis=-1))
+    speed = speed[..., None]
+    c = 16.0
+    tol_n = c * EPS * (1.0 + size / np.maximum(np.abs(gap), EPS * size))
+    tol_o = tol_n * speed + c * EPS * (speed + size / min(dt_s, config.tau_s))
+    tol_n, tol_o = tol_n.transpose(0, 2, 1), tol_o.transpose(0, 2, 1)          # (n, N, M)
+    used = ~np.isnan(want.offsets)
+    assert used.any()
+    err_n = np.abs(got.normals - want.normals).max(axis=-1)
+    err_o = np.abs(np.nan_to_num(got.offsets) - np.nan_to_num(want.offsets))
+    return float(max((err_n / tol_n)[used].max(), (err_o / tol_o)[used].max()))
+
+
+def _swarm(rng, n):
+    """n agents in a 4 m × 4 m × 3 m box (each has several neighbours, above and beside),
+    random velocities, Crazyflies and heavy ones, per-agent radii."""
+    p = rng.uniform([-2.0, -2.0, 0.5], [2.0, 2.0, 3.5], (n, 3))
+    v = rng.uniform(-0.6, 0.6, (n, 3))
+    return p, v, [CF if rng.random() < 0.5 else HEAVY for _ in range(n)], \
+        rng.uniform(0.05, 0.15, n)
+
+
+def test_compiled_rows_equal_numpy_rows():
+    if not compiled.compiler_available():
+        pytest.skip("no C compiler")
+    assert slot_function(4).class_name() == "External"  # really compiled
+    rng = np.random.default_rng([17, 7])
+    config = AvoidanceConfig(method="wake")
+    worst = 0.0
+    for trial in range(6):
+        p, v, frames, radius = _swarm(rng, 60)
+        worst = max(worst, compiled_excess(p, v, config, radius, 4, 0.05, frames))
+        known = rng.random((60, 60)) < 0.8
+        np.fill_diagonal(known, False)
+        view = NeighbourView(p[None] + rng.normal(0.0, 0.05, (60, 60, 3)),
+                             v[None] + rng.normal(0.0, 0.05, (60, 60, 3)), known,
+                             np.where(known, 0.0, np.inf), rng.uniform(0.0, 0.05, (60, 60)),
+                             rng.choice([0.5, 1.0], (60, 60)))
+        worst = max(worst, compiled_excess(p, v, config, radius, 4, 0.05, frames, view=view))
+    for trial in range(30):  # coincident, on one vertical, at rest (as the degenerate test)
+        n = int(rng.integers(2, 7))
+        p = rng.uniform(-0.5, 0.5, (n, 3)) * rng.choice([0.0, 1e-9, 1.0, 3.0], 3)
+        if trial % 3 == 0:
+            p[1] = p[0]
+        if trial % 3 == 1:
+            p[1, :2] = p[0, :2]
+        v = rng.uniform(-0.5, 0.5, (n, 3)) * rng.choice([0.0, 1.0])
+        worst = max(worst, compiled_excess(p, v, config, 0.1, 3, 0.05, [CF] * n))
+    assert worst <= 1.0, worst
+    # the planted disagreement: agent 0 moved by 1 nm in the compiled rows only
+    p, v, frames, radius = _swarm(rng, 60)
+    assert compiled_excess(p, v, config, radius, 4, 0.05, frames,
+                           shift=np.array([1e-9, 0.0, 0.0])) > 10.0

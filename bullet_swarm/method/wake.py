@@ -17,6 +17,12 @@ inside the piece g < 0, and for the bodies' overlap T_s replaces τ, as RVO2 doe
 correction and j the rest: the row of i is (−m)·v ≥ −m·v_i + λ·(m·w₀ − g/τ), w₀ = v_i − v_j,
 with λ = λ_ij when the excess is positive and 1 − λ_ij when it is a margin (:func:`share`).
 
+The rows of each slot over the horizon are computed twice, on purpose: in numpy
+(:func:`slot_rows_numpy`, the reference) and on CasADi symbols (:func:`slot_rows_sx`),
+compiled and mapped over the slots (:func:`slot_function`, as ORCA's rows are), which the
+method uses by default; tests/test_wake.py requires the two to agree to rounding. The
+neighbour choice stays in numpy, so both forms keep the same slots.
+
 Airframes: each agent's (CrazyflieParams) through :class:`WakeAvoidance` (``airframes`` at
 construction, or the ``airframes`` keyword of :meth:`WakeAvoidance.rows`); the run loop binds
 the registered ``wake`` to each scenario's airframes and ``[downwash]`` through
@@ -27,8 +33,10 @@ from __future__ import annotations
 
 from functools import lru_cache
 
+import casadi as ca
 import numpy as np
 
+from bullet_swarm import compiled
 from bullet_swarm.config import AvoidanceConfig
 from bullet_swarm.method import wake_shape
 from bullet_swarm.method.avoidance import AvoidanceMethod, AvoidanceRows, NeighbourView, pair_radii
@@ -52,21 +60,25 @@ def _default_downwash():
 class WakeAvoidance(AvoidanceMethod):
     """The ``wake`` method. ``airframes``: one airframe for all agents or a sequence, one per
     agent (CrazyflieParams; default the Crazyflie 2.1); ``downwash``: the jet model's constants
-    (DownwashParams; default its defaults)."""
+    (DownwashParams; default its defaults); ``compiled``: the rows of each slot over the
+    horizon from the compiled form (:func:`slot_function`, the default) or from the numpy
+    reference (:func:`slot_rows_numpy`); they agree to rounding (tests/test_wake.py)."""
 
     dims = 3
     uses_views = True
 
-    def __init__(self, airframes=None, downwash=None) -> None:
+    def __init__(self, airframes=None, downwash=None, compiled: bool = True) -> None:
         self.airframes = airframes
         self.downwash = downwash
+        self.compiled = compiled
         self._cache: tuple | None = None  # (key, PairGeometry) of the last tick
 
     def for_scenario(self, sc) -> WakeAvoidance:
         """This method for a scenario's fleet: its agents' airframes (``Scenario.airframes()``,
         ``agents.airframe``) and its ``[downwash]`` jet constants; the run loop calls it once
         a run (AvoidanceMethod.for_scenario)."""
-        return WakeAvoidance(airframes=tuple(sc.airframes()), downwash=sc.downwash)
+        return WakeAvoidance(airframes=tuple(sc.airframes()), downwash=sc.downwash,
+                             compiled=self.compiled)
 
     # ----- per-agent figures -----
     def figures(self, n: int, airframes=None):
@@ -122,24 +134,14 @@ class WakeAvoidance(AvoidanceMethod):
         full = (resp - RECIPROCAL_SHARE) / (1.0 - RECIPROCAL_SHARE)
         lam_fix = lam + full * (1.0 - lam)
         lam_margin = (1.0 - lam) + full * lam
-        lead = dt_s * np.arange(1, horizon + 1)[:, None]               # (N, 1)
-        # relative positions at each step k (n, M, N, 3), velocities held (§3.5)
-        y = (pj - p[:, None, :])[:, :, None, :] + lead * (vj - v[:, None, :])[:, :, None, :]
-        w0 = (v[:, None, :] - vj)[:, :, None, :]
-        gap, m = geo.gap_and_normal(y, ii[..., None], idx[..., None], piece[..., None])
-        gap = gap - inflation[..., None]
-        # inside a piece: the bodies (the cylinder, within r_i + r_j in height) are asked to
-        # part within one period, as RVO2 does; a drone inside a wake's cone or below the
-        # other in the cylinder is not in contact and is asked to leave within τ
+        fig = geo.piece_figures(ii, idx, piece)
+        cyl = piece == 0
         r_pair = geo.radii[:, None] + geo.radii[idx]
-        bodies = (piece == 0)[..., None] & (np.abs(y[..., 2]) < r_pair[..., None])
-        bound = gap / np.where((gap < 0.0) & bodies, dt_s, config.tau_s)
-        excess = np.einsum("...d,...d->...", m, w0) - bound
-        own = np.einsum("...d,...d->...", m, v[:, None, None, :])
-        # a correction (excess > 0) is shared λ : 1 − λ, a margin (excess < 0) 1 − λ : λ, so
-        # the drone at risk both does more of the avoiding and claims less of the free room
-        off = -own + np.where(excess > 0.0, lam_fix[..., None], lam_margin[..., None]) * excess
-        normals[:] = np.where(used[:, None, :, None], np.transpose(-m, (0, 2, 1, 3)), 0.0)
+        slot_rows = slot_rows_compiled if self.compiled else slot_rows_numpy
+        row_normal, off = slot_rows(p, v, pj, vj, fig, cyl, r_pair, inflation, lam_fix,
+                                    lam_margin, config.tau_s, dt_s, horizon)
+        normals[:] = np.where(used[:, None, :, None], np.transpose(row_normal, (0, 2, 1, 3)),
+                              0.0)
         offsets[:] = np.where(used[:, None, :], np.transpose(off, (0, 2, 1)), np.nan)
         return AvoidanceRows(normals, offsets, _distinct_per_row(nbrs))
 
@@ -263,14 +265,12 @@ class PairGeometry:
         self.band, self.kinds, self.tips, self.heights = band, kinds, tips, heights
         self.mass, self.radii, self.scatter_tan = mass, radii, scatter_tan
 
-    def gap_and_normal(self, y, i, j, piece):
-        """Gap (m, signed: < 0 inside) from the relative positions y = p_j − p_i (..., 3) to
-        piece ``piece`` (:data:`PIECES`) of the pair (i, j), and the piece's outward unit
-        normal m (..., 3) at the closest point, in y's space; i, j, piece broadcast against
-        y[..., 0]. The pair seen from j (−y, the cones' labels swapped) gets the same gap and
-        −m."""
-        # the piece's figures depend on the pair only: computed at the pairs' own shape and
-        # broadcast against y's steps by the arithmetic (the same numbers, fewer of them)
+    def piece_figures(self, i, j, piece):
+        """The frustum of piece ``piece`` (:data:`PIECES`) of the pairs (i, j) (arrays
+        broadcast), in the meridian half-plane of :func:`wake_shape.frustum_gap`: its radius
+        c₀ (m) at the top ζ = lo, slope, top lo and bottom hi (m) in ζ = s_z·y_z, the sign
+        s_z (−1 for the cone below i, which measures depth downwards), and the side (±1) of
+        the horizontal direction used on the axis (+x when j > i: antisymmetric)."""
         i, j, piece = np.broadcast_arrays(i, j, piece)
         r = self.radii[i] + self.radii[j]
         tan = self.scatter_tan
@@ -281,22 +281,152 @@ class PairGeometry:
         a_ij, h_ij = wake_shape.pieces(tip_i, self.heights[i], tip_j,
                                        self.band[kind_i, kind_j], r, tan)
         cyl, below_j = piece == 0, piece == 1
-        sz = np.where(piece == 2, -1.0, 1.0)   # the cone below i measures depth downwards
-        c0 = np.where(cyl, r, np.where(below_j, a_ji, a_ij))
-        slope = np.where(cyl, 0.0, tan)
-        lo = np.where(cyl, -h_ij, 0.0)
-        hi = np.where(cyl | below_j, h_ji, h_ij)
-        side = np.where(j > i, 1.0, -1.0)
-        y0, y1 = y[..., 0], y[..., 1]
-        zeta = sz * y[..., 2]
-        rho = np.hypot(y0, y1)
-        gap, n_rho, n_zeta = wake_shape.frustum_gap(rho, zeta, c0, slope, lo, hi)
-        # horizontal direction from i to j; on the axis, ±x by index (antisymmetric)
+        return (np.where(cyl, r, np.where(below_j, a_ji, a_ij)),
+                np.where(cyl, 0.0, tan),
+                np.where(cyl, -h_ij, 0.0),
+                np.where(cyl | below_j, h_ji, h_ij),
+                np.where(piece == 2, -1.0, 1.0),
+                np.where(j > i, 1.0, -1.0))
+
+    def gap_and_normal(self, y, i, j, piece):
+        """Gap (m, signed: < 0 inside) from the relative positions y = p_j − p_i (..., 3) to
+        piece ``piece`` (:data:`PIECES`) of the pair (i, j), and the piece's outward unit
+        normal m (..., 3) at the closest point, in y's space; i, j, piece broadcast against
+        y[..., 0]. The pair seen from j (−y, the cones' labels swapped) gets the same gap and
+        −m."""
+        return _gap_and_normal(y, *self.piece_figures(i, j, piece))
+
+
+def _gap_and_normal(y, c0, slope, lo, hi, sz, side):
+    """:meth:`PairGeometry.gap_and_normal` from the pieces' figures
+    (:meth:`PairGeometry.piece_figures`), which broadcast against y[..., 0]: computed at the
+    pairs' own shape, they are broadcast over the horizon's steps by the arithmetic."""
+    y0, y1 = y[..., 0], y[..., 1]
+    zeta = sz * y[..., 2]
+    rho = np.hypot(y0, y1)
+    gap, n_rho, n_zeta = wake_shape.frustum_gap(rho, zeta, c0, slope, lo, hi)
+    # horizontal direction from i to j; on the axis, ±x by index (antisymmetric)
+    ok = rho > 1e-12
+    safe = np.where(ok, rho, 1.0)
+    ex = np.where(ok, y0 / safe, side)
+    ey = np.where(ok, y1 / safe, 0.0)
+    return gap, np.stack([n_rho * ex, n_rho * ey, n_zeta * sz], axis=-1)
+
+
+# ----- the rows of the slots over the horizon: the numpy reference and the compiled form -----
+
+def slot_rows_numpy(p, v, pj, vj, fig, cyl, r_pair, inflation, lam_fix, lam_margin, tau_s,
+                    dt_s, horizon):
+    """The rows of every agent i's slots at steps k = 1..N (numpy; the reference of the
+    compiled form): positions p, velocities v (n, 3) of the agents, pj, vj (n, M, 3) of the
+    slots' neighbours, the slots' pieces' figures ``fig`` (:meth:`PairGeometry.piece_figures`,
+    (n, M) each), whether the piece is the cylinder ``cyl``, the pair's radius r_i + r_j (m),
+    the view's inflation (m) and i's shares of a correction and of a margin, (n, M) each; τ
+    and T_s (s). Returns the rows' normals −m (n, M, N, 3) and offsets (n, M, N) m/s."""
+    lead = dt_s * np.arange(1, horizon + 1)[:, None]               # (N, 1)
+    # relative positions at each step k (n, M, N, 3), velocities held (§3.5)
+    y = (pj - p[:, None, :])[:, :, None, :] + lead * (vj - v[:, None, :])[:, :, None, :]
+    w0 = (v[:, None, :] - vj)[:, :, None, :]
+    gap, m = _gap_and_normal(y, *(f[..., None] for f in fig))
+    gap = gap - inflation[..., None]
+    # inside a piece: the bodies (the cylinder, within r_i + r_j in height) are asked to
+    # part within one period, as RVO2 does; a drone inside a wake's cone or below the
+    # other in the cylinder is not in contact and is asked to leave within τ
+    bodies = cyl[..., None] & (np.abs(y[..., 2]) < r_pair[..., None])
+    bound = gap / np.where((gap < 0.0) & bodies, dt_s, tau_s)
+    excess = np.einsum("...d,...d->...", m, w0) - bound
+    own = np.einsum("...d,...d->...", m, v[:, None, None, :])
+    # a correction (excess > 0) is shared λ : 1 − λ, a margin (excess < 0) 1 − λ : λ, so
+    # the drone at risk both does more of the avoiding and claims less of the free room
+    off = -own + np.where(excess > 0.0, lam_fix[..., None], lam_margin[..., None]) * excess
+    return -m, off
+
+
+#: What a slot's compiled rows take besides the two agents' states: the piece's figures
+#: (:meth:`PairGeometry.piece_figures`), then the cylinder flag, r_i + r_j, the inflation and
+#: the two shares.
+_SLOT_INPUTS = ("c0", "slope", "lo", "hi", "sz", "side", "cyl", "r_pair", "inflation",
+                "lam_fix", "lam_margin")
+
+
+def slot_rows_sx(p_i, v_i, p_j, v_j, slot, tau_s, dt_s, horizon):
+    """:func:`slot_rows_numpy` for one slot on CasADi SX: the agents' states (3 × 1 each),
+    ``slot`` the values of :data:`_SLOT_INPUTS` (11 × 1), τ, T_s. Returns the rows' normals
+    (3 × N, column k−1 for step k) and offsets (1 × N), with the numpy form's branches."""
+    c0, slope, lo, hi, sz, side, cyl, r_pair, inflation, lam_fix, lam_margin = (
+        slot[k] for k in range(len(_SLOT_INPUTS)))
+    w0 = v_i - v_j
+    normals, offsets = [], []
+    for k in range(1, horizon + 1):
+        y = (p_j - p_i) + (dt_s * k) * (v_j - v_i)
+        zeta = sz * y[2]
+        rho = wake_shape.hypot_sx(y[0], y[1])
+        gap, n_rho, n_zeta = wake_shape.frustum_gap_sx(rho, zeta, c0, slope, lo, hi)
         ok = rho > 1e-12
-        safe = np.where(ok, rho, 1.0)
-        ex = np.where(ok, y0 / safe, side)
-        ey = np.where(ok, y1 / safe, 0.0)
-        return gap, np.stack([n_rho * ex, n_rho * ey, n_zeta * sz], axis=-1)
+        safe = ca.if_else(ok, rho, 1.0)
+        ex = ca.if_else(ok, y[0] / safe, side)
+        ey = ca.if_else(ok, y[1] / safe, 0.0)
+        m = ca.vertcat(n_rho * ex, n_rho * ey, n_zeta * sz)
+        gap = gap - inflation
+        bodies = ca.logic_and(cyl > 0.0, ca.fabs(y[2]) < r_pair)
+        bound = gap / ca.if_else(ca.logic_and(gap < 0.0, bodies), dt_s, tau_s)
+        excess = ca.dot(m, w0) - bound
+        own = ca.dot(m, v_i)
+        normals.append(-m)
+        offsets.append(-own + ca.if_else(excess > 0.0, lam_fix, lam_margin) * excess)
+    return ca.horzcat(*normals), ca.horzcat(*offsets)
+
+
+@lru_cache(maxsize=4)
+def slot_function(horizon: int) -> ca.Function:
+    """One slot's rows over the horizon (:func:`slot_rows_sx`), compiled (compiled.py; ~2 s
+    on the first run on a machine, then cached on disk). CasADi's common-subexpression
+    elimination keeps the pieces' figures (the same at every step) from being recomputed."""
+    p_i, v_i, p_j, v_j = (ca.SX.sym(name, 3) for name in ("p_i", "v_i", "p_j", "v_j"))
+    slot = ca.SX.sym("slot", len(_SLOT_INPUTS))
+    tau, dt = ca.SX.sym("tau"), ca.SX.sym("dt")
+    normals, offsets = slot_rows_sx(p_i, v_i, p_j, v_j, slot, tau, dt, horizon)
+    return compiled.jit(ca.Function("wake_rows_slot", [p_i, v_i, p_j, v_j, slot, tau, dt],
+                                    [normals, offsets], {"cse": True}), opt_level=2)
+
+
+class _SlotRows:
+    """The compiled rows of ``slots`` slots over the horizon, mapped over the slots and bound
+    to the arrays here: inputs p_i, v_i, p_j, v_j (slots, 3), the slots' values of
+    :data:`_SLOT_INPUTS` (slots, 11), τ, T_s; outputs normals (slots, N, 3) and offsets
+    (slots, N)."""
+
+    def __init__(self, horizon: int, slots: int) -> None:
+        self.function = slot_function(horizon).map("wake_rows_map", "serial", slots, [5, 6],
+                                                    [])
+        self.args = ([np.zeros((slots, 3)) for _ in range(4)]
+                     + [np.zeros((slots, len(_SLOT_INPUTS)))] + [np.zeros(1) for _ in range(2)])
+        self.normals = np.zeros((slots, horizon, 3))
+        self.offsets = np.zeros((slots, horizon))
+        self.buffer, self.evaluate = compiled.bind(self.function, self.args,
+                                                   (self.normals, self.offsets))
+
+
+@lru_cache(maxsize=8)
+def _slot_rows(horizon: int, slots: int) -> _SlotRows:
+    return _SlotRows(horizon, slots)
+
+
+def slot_rows_compiled(p, v, pj, vj, fig, cyl, r_pair, inflation, lam_fix, lam_margin,
+                        tau_s, dt_s, horizon):
+    """:func:`slot_rows_numpy` by the compiled form (:func:`slot_rows_sx`)."""
+    n, m = cyl.shape
+    rows = _slot_rows(horizon, n * m)
+    rows.args[0][:] = np.repeat(p, m, axis=0)
+    rows.args[1][:] = np.repeat(v, m, axis=0)
+    rows.args[2][:] = pj.reshape(n * m, 3)
+    rows.args[3][:] = vj.reshape(n * m, 3)
+    for k, value in enumerate((*fig, cyl, r_pair, inflation, lam_fix, lam_margin)):
+        rows.args[4][:, k] = np.broadcast_to(value, (n, m)).reshape(n * m)
+    rows.args[5][0] = tau_s
+    rows.args[6][0] = dt_s
+    rows.evaluate()
+    return rows.normals.reshape(n, m, horizon, 3), rows.offsets.reshape(n, m, horizon)
 
 
 WAKE = WakeAvoidance()

@@ -144,3 +144,52 @@ def frustum_gap(rho_m, zeta_m, c0_m, slope, lo_m, hi_m):
     n_rho = np.where(ok, dr / safe, own_rho)
     n_zeta = np.where(ok, dz / safe, own_zeta)
     return np.where(inside, gap_in, d_out), n_rho, n_zeta
+
+
+def frustum_gap_sx(rho_m, zeta_m, c0_m, slope, lo_m, hi_m):
+    """:func:`frustum_gap` for one point on CasADi SX scalars (the compiled rows of
+    bullet_swarm/method/wake.py): the same faces, branches and fallbacks, every branch
+    evaluated and selected with ``if_else`` as ``np.where`` does; the lengths by
+    :func:`hypot_sx`. CasADi is imported here only, so that the region's figures
+    (sim/metrics.py) never load it."""
+    import casadi as ca
+
+    rho, zeta, c0, s, lo, hi = rho_m, zeta_m, c0_m, slope, lo_m, hi_m
+    norm = ca.sqrt(1.0 + s * s)
+    lat_rho, lat_zeta = 1.0 / norm, -s / norm
+    above = zeta - lo
+    signed_lat = (rho - c0 - s * above) / norm
+    below = zeta - hi
+    inside = ca.logic_and(ca.logic_and(signed_lat <= 0.0, above >= 0.0), below <= 0.0)
+    top_in = ca.logic_and(above <= -signed_lat, above <= -below)
+    bot_in = ca.logic_and(ca.logic_not(top_in), -below < -signed_lat)
+    gap_in = -ca.if_else(top_in, above, ca.if_else(bot_in, -below, -signed_lat))
+    c_hi = c0 + s * (hi - lo)
+    t = ca.fmin(ca.fmax((rho - c0) * s + above, 0.0), (hi - lo) * (1.0 + s * s)) / (1.0 + s * s)
+    dr_l, dz_l = rho - (c0 + s * t), above - t
+    dr_t = ca.fmax(rho - c0, 0.0)
+    dr_b = ca.fmax(rho - c_hi, 0.0)
+    d_l, d_t, d_b = hypot_sx(dr_l, dz_l), hypot_sx(dr_t, above), hypot_sx(dr_b, below)
+    use_t = ca.logic_and(d_t <= d_l, d_t <= d_b)
+    use_b = ca.logic_and(ca.logic_not(use_t), d_b < d_l)
+    d_out = ca.if_else(use_t, d_t, ca.if_else(use_b, d_b, d_l))
+    dr = ca.if_else(use_t, dr_t, ca.if_else(use_b, dr_b, dr_l))
+    dz = ca.if_else(use_t, above, ca.if_else(use_b, below, dz_l))
+    top = ca.if_else(inside, top_in, use_t)
+    bot = ca.if_else(inside, bot_in, use_b)
+    own_rho = ca.if_else(ca.logic_or(top, bot), 0.0, lat_rho)
+    own_zeta = ca.if_else(top, -1.0, ca.if_else(bot, 1.0, lat_zeta))
+    ok = ca.logic_and(ca.logic_not(inside), d_out > 1e-12)
+    safe = ca.if_else(ok, d_out, 1.0)
+    n_rho = ca.if_else(ok, dr / safe, own_rho)
+    n_zeta = ca.if_else(ok, dz / safe, own_zeta)
+    return ca.if_else(inside, gap_in, d_out), n_rho, n_zeta
+
+
+def hypot_sx(a, b):
+    """√(a² + b²) on CasADi SX, the compiled forms' ``np.hypot``: libm's hypot took ~40 % of
+    the compiled rows' time (bench/wake_rows.py); the two differ by an ulp or so for lengths
+    far from under- and overflow (|a|, |b| within 1e-150..1e150 m; a drone's lengths are)."""
+    import casadi as ca
+
+    return ca.sqrt(a * a + b * b)
