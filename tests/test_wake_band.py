@@ -13,7 +13,7 @@ import pytest
 from bullet_swarm.method import wake_shape
 from bullet_swarm.models.quadrotor.params import QUAD250, CrazyflieParams
 from bullet_swarm.physics.downwash.params import DownwashParams
-from bullet_swarm.sim import metrics
+from bullet_swarm.sim import metrics, wake_band
 from bullet_swarm.sim.wake_band import WakeRegions, wake_band_metrics
 
 CF = CrazyflieParams()
@@ -107,7 +107,7 @@ def test_against_a_brute_force_computation_with_mixed_airframes():
     assert not np.array_equal(narrow.inside(pos[:, i], pos[:, j], i, j), want)
 
 
-def test_dense_and_tree_paths_agree():
+def test_dense_and_tree_paths_agree(monkeypatch):
     rng = np.random.default_rng([23, 12])
     n, ticks = 40, 60
     frames = [QUAD250 if k % 7 == 0 else CF for k in range(n)]
@@ -119,6 +119,9 @@ def test_dense_and_tree_paths_agree():
     tree = wake_band_metrics(pos, reg, DT, dense=False)
     assert dense["wake_band_pair_time_s"] > 10 * DT   # many pairs inside: a real comparison
     assert dense == tree
+    # the dense path in chunks of ticks (7 at a time here, the last one short) counts alike
+    monkeypatch.setattr(wake_band, "CHUNK_PAIR_SAMPLES", 7 * n * (n - 1) // 2)
+    assert wake_band_metrics(pos, reg, DT, dense=True) == dense
     # no pair inside is farther apart horizontally than the regions' reach
     i, j = np.triu_indices(n, 1)
     hit = reg.inside(pos[:, i], pos[:, j], i, j)

@@ -23,6 +23,10 @@ import numpy as np
 
 from bullet_swarm.method import wake_shape
 
+#: The dense path tests this many (tick, pair) samples at a time (about 30 temporaries of
+#: 8 bytes each per sample: some 250 MB at most).
+CHUNK_PAIR_SAMPLES = 1_000_000
+
 @dataclass(frozen=True)
 class WakeRegions:
     """The wake regions of a fleet of n drones of K airframe kinds: ``kinds`` (n,) each
@@ -89,8 +93,13 @@ def wake_band_metrics(positions_m: np.ndarray, regions: WakeRegions, dt_s: float
         return {"wake_band_time_s": 0.0, "wake_band_pair_time_s": 0.0}
     if dense:
         i, j = np.triu_indices(n, 1)
-        hit = regions.inside(positions_m[:, i], positions_m[:, j], i, j)
-        any_ticks, pair_ticks = int(hit.any(axis=1).sum()), int(hit.sum())
+        any_ticks = pair_ticks = 0
+        step = max(1, CHUNK_PAIR_SAMPLES // len(i))  # ticks at once: bounded temporaries
+        for k in range(0, ticks, step):
+            p = positions_m[k:k + step]
+            hit = regions.inside(p[:, i], p[:, j], i, j)
+            any_ticks += int(hit.any(axis=1).sum())
+            pair_ticks += int(hit.sum())
     else:
         from bullet_swarm.method.neighbours import pairs_within
         reach = regions.reach_m
