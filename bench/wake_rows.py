@@ -5,7 +5,9 @@
 For each scenario, the rows of all agents at its start positions (velocities drawn once,
 seeded, 0.1 m/s per axis at most), every method called once to warm up (compilation, the
 wake's geometry), then ``--repeat`` rounds calling the methods in turn (A, B, C, A, B, C, ...);
-CPU time per call (process_time), medians. Prints a markdown table.
+CPU time per call (process_time), medians. ``wake (numpy)`` is the wake's numpy reference
+(``WakeAvoidance(compiled=False)``: the same rows to rounding, uncompiled). Prints a markdown
+table.
 """
 
 from __future__ import annotations
@@ -18,8 +20,9 @@ import numpy as np
 
 import bullet_swarm as bs
 from bullet_swarm import registry
+from bullet_swarm.method.wake import WakeAvoidance
 
-METHODS = ("wake", "orca2d", "orca3d")
+METHODS = ("wake", "wake (numpy)", "orca2d", "orca3d")
 
 
 def main(argv=None) -> None:
@@ -36,7 +39,8 @@ def main(argv=None) -> None:
         p = sc.start_positions()
         n = len(p)
         v = np.random.default_rng([0, 1]).uniform(-0.1, 0.1, (n, 3))
-        methods = {m: registry.AVOIDANCE.get(m) for m in METHODS}
+        methods = {m: WakeAvoidance(compiled=False) if m == "wake (numpy)"
+                   else registry.AVOIDANCE.get(m) for m in METHODS}
         for method in methods.values():
             method.rows(p, v, sc.avoidance, sc.agents.radius_m, sc.mpc.N, sc.mpc.T_s)
         times = {m: [] for m in METHODS}

@@ -200,7 +200,7 @@ def _candidates(geo: PairGeometry, y, i, j):
     """Each pair (i, j) of relative position y = p_j − p_i (P, 3) with each of its pieces
     (:data:`PIECES`): (i, j, piece, gap), (3P,) each, pair-major."""
     k = len(PIECES)
-    gap, _ = geo.gap_and_normal(y[:, None, :], i[:, None], j[:, None], np.arange(k))
+    gap = geo.gap(y[:, None, :], i[:, None], j[:, None], np.arange(k))
     return np.repeat(i, k), np.repeat(j, k), np.tile(np.arange(k), len(i)), gap.ravel()
 
 
@@ -270,8 +270,10 @@ class PairGeometry:
         broadcast), in the meridian half-plane of :func:`wake_shape.frustum_gap`: its radius
         c₀ (m) at the top ζ = lo, slope, top lo and bottom hi (m) in ζ = s_z·y_z, the sign
         s_z (−1 for the cone below i, which measures depth downwards), and the side (±1) of
-        the horizontal direction used on the axis (+x when j > i: antisymmetric)."""
-        i, j, piece = np.broadcast_arrays(i, j, piece)
+        the horizontal direction used on the axis (+x when j > i: antisymmetric). The pair's
+        own figures are taken at the shape of (i, j), the pieces' choice at the broadcast
+        shape: the candidates' three pieces share one look-up."""
+        i, j = np.broadcast_arrays(i, j)
         r = self.radii[i] + self.radii[j]
         tan = self.scatter_tan
         tip_i, tip_j = self.tips[i], self.tips[j]
@@ -295,6 +297,12 @@ class PairGeometry:
         y[..., 0]. The pair seen from j (−y, the cones' labels swapped) gets the same gap and
         −m."""
         return _gap_and_normal(y, *self.piece_figures(i, j, piece))
+
+    def gap(self, y, i, j, piece):
+        """The gap of :meth:`gap_and_normal` alone (m): the same numbers, less work."""
+        c0, slope, lo, hi, sz, _ = self.piece_figures(i, j, piece)
+        return wake_shape.frustum_distance(np.hypot(y[..., 0], y[..., 1]), sz * y[..., 2],
+                                           c0, slope, lo, hi)
 
 
 def _gap_and_normal(y, c0, slope, lo, hi, sz, side):

@@ -12,8 +12,9 @@ definition of its constants),
 * the clearance c_ul(d) (m) at depth d inside the band: the wake's edge at that depth plus l's
   rotor-tip radius, never less than r_u + r_l (:func:`cone_clearance_m`); and
 * that region as convex pieces, a cone and a cylinder (:func:`pieces`), and the closest point
-  of a relative position to a piece (:func:`frustum_gap`), from which the method's rows are
-  made (bullet_swarm/method/wake.py).
+  of a relative position to a piece (:func:`frustum_gap`; its gap alone
+  :func:`frustum_distance`; on CasADi symbols, for the compiled rows, :func:`frustum_gap_sx`),
+  from which the method's rows are made (bullet_swarm/method/wake.py).
 
 The jet (docs/downwash.md, "The model"): momentum flux J = the upper drone's thrust, its weight
 in hover; the momentum-flux profile at depth d is a Gaussian of standard deviation
@@ -111,6 +112,31 @@ def frustum_gap(rho_m, zeta_m, c0_m, slope, lo_m, hi_m):
     outward direction (n_ρ, n_ζ) at its closest point. Outside: the distance to the nearest of
     its three faces (top ζ = lo, side, bottom ζ = hi: segments), positive; inside: minus the
     distance to the nearest face. All arguments broadcast. Returns (gap_m, n_rho, n_zeta)."""
+    f = _frustum_faces(rho_m, zeta_m, c0_m, slope, lo_m, hi_m)
+    inside, use_t, use_b = f["inside"], f["use_t"], f["use_b"]
+    dr = np.where(use_t, f["dr_t"], np.where(use_b, f["dr_b"], f["dr_l"]))
+    dz = np.where(use_t, f["above"], np.where(use_b, f["below"], f["dz_l"]))
+    # the faces' own normals, for inside points and points on the boundary
+    top, bot = np.where(inside, f["top_in"], use_t), np.where(inside, f["bot_in"], use_b)
+    own_rho = np.where(top | bot, 0.0, f["lat_rho"])
+    own_zeta = np.where(top, -1.0, np.where(bot, 1.0, f["lat_zeta"]))
+    ok = ~inside & (f["d_out"] > 1e-12)
+    safe = np.where(ok, f["d_out"], 1.0)
+    n_rho = np.where(ok, dr / safe, own_rho)
+    n_zeta = np.where(ok, dz / safe, own_zeta)
+    return np.where(inside, f["gap_in"], f["d_out"]), n_rho, n_zeta
+
+
+def frustum_distance(rho_m, zeta_m, c0_m, slope, lo_m, hi_m):
+    """The gap of :func:`frustum_gap` alone (m), without the normal's work: the same
+    numbers (the neighbour choice of bullet_swarm/method/wake.py ranks pieces by it)."""
+    f = _frustum_faces(rho_m, zeta_m, c0_m, slope, lo_m, hi_m)
+    return np.where(f["inside"], f["gap_in"], f["d_out"])
+
+
+def _frustum_faces(rho_m, zeta_m, c0_m, slope, lo_m, hi_m):
+    """What :func:`frustum_gap` and :func:`frustum_distance` share: the point's position
+    against the three faces, the nearest face inside and outside, and the gaps."""
     rho, zeta = np.asarray(rho_m, dtype=float), np.asarray(zeta_m, dtype=float)
     c0, s, lo, hi = (np.asarray(a, dtype=float) for a in (c0_m, slope, lo_m, hi_m))
     norm = np.sqrt(1.0 + s * s)
@@ -133,17 +159,9 @@ def frustum_gap(rho_m, zeta_m, c0_m, slope, lo_m, hi_m):
     use_t = (d_t <= d_l) & (d_t <= d_b)
     use_b = ~use_t & (d_b < d_l)
     d_out = np.where(use_t, d_t, np.where(use_b, d_b, d_l))
-    dr = np.where(use_t, dr_t, np.where(use_b, dr_b, dr_l))
-    dz = np.where(use_t, above, np.where(use_b, below, dz_l))
-    # the faces' own normals, for inside points and points on the boundary
-    top, bot = np.where(inside, top_in, use_t), np.where(inside, bot_in, use_b)
-    own_rho = np.where(top | bot, 0.0, lat_rho)
-    own_zeta = np.where(top, -1.0, np.where(bot, 1.0, lat_zeta))
-    ok = ~inside & (d_out > 1e-12)
-    safe = np.where(ok, d_out, 1.0)
-    n_rho = np.where(ok, dr / safe, own_rho)
-    n_zeta = np.where(ok, dz / safe, own_zeta)
-    return np.where(inside, gap_in, d_out), n_rho, n_zeta
+    return dict(lat_rho=lat_rho, lat_zeta=lat_zeta, above=above, below=below, inside=inside,
+                top_in=top_in, bot_in=bot_in, gap_in=gap_in, dr_l=dr_l, dz_l=dz_l, dr_t=dr_t,
+                dr_b=dr_b, use_t=use_t, use_b=use_b, d_out=d_out)
 
 
 def frustum_gap_sx(rho_m, zeta_m, c0_m, slope, lo_m, hi_m):
