@@ -18,7 +18,7 @@ from bullet_swarm import registry
 from bullet_swarm import scenario as scenario_mod
 from bullet_swarm.config import RENDERERS
 from bullet_swarm.output.paths import DEFAULT_OUT_ROOT, OutputError, new_run_dir
-from bullet_swarm.run import EXIT_BAD_INPUT, ArgumentParser
+from bullet_swarm.run import EXIT_BAD_INPUT, ArgumentParser, one_line_warnings
 from bullet_swarm.scenario import ScenarioError
 from bullet_swarm.sim import signals
 
@@ -100,6 +100,7 @@ def plot_comparison(logs: dict[str, dict], threshold_m: float, out_dir: Path) ->
 
 
 def main(argv=None) -> int:
+    one_line_warnings()
     ap = ArgumentParser(prog="python -m bullet_swarm.compare",
                                  description="Run one scenario with several avoidance methods.")
     ap.add_argument("scenario")

@@ -17,6 +17,7 @@ from __future__ import annotations
 import argparse
 import signal
 import sys
+import warnings
 from pathlib import Path
 
 from bullet_swarm import registry
@@ -138,7 +139,15 @@ def summary_table(summary: dict) -> str:
     return "\n".join(f"  {k:<{w}}  {v}" for k, v in rows)
 
 
+def one_line_warnings() -> None:
+    """The command lines' warnings as one line each, ``bullet_swarm: warning: ...`` (Python's
+    default adds the warning's source line, which means nothing to a user)."""
+    warnings.formatwarning = lambda message, category, *_, **__: (
+        f"bullet_swarm: warning: {message}\n")
+
+
 def main(argv=None) -> int:
+    one_line_warnings()
     args = parse_args(argv)
     with signals.stop_on_signals():
         try:

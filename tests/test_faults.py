@@ -16,17 +16,20 @@
 """
 
 import math
+import re
+import warnings
 
 import numpy as np
 import pytest
 
+import bullet_swarm as bs
 from bullet_swarm import scenario
 from bullet_swarm.config import AvoidanceConfig, ScenarioError
 from bullet_swarm.method.avoidance import NeighbourView, ORCA_2D, swarm_rows
 from bullet_swarm.method.orca import orca_halfplanes, propagate_constant_velocity
 from bullet_swarm.models.quadrotor import CrazyflieParams
 from bullet_swarm.sense import faults
-from bullet_swarm.sense.config import FaultEvent
+from bullet_swarm.sense.config import FaultEvent, FaultNeverStarts
 from bullet_swarm.sim import loop as sim
 from bullet_swarm.sim import metrics
 
@@ -114,9 +117,10 @@ def test_rotor_loss_needs_rotors():
     assert scenario.from_dict(table).faults[0].kind == "rotor_loss"
 
 
-def test_a_fault_that_would_never_start_is_refused_and_every_one_that_starts_is_allowed():
-    """The scenario refuses exactly the fault times that no control tick of the run starts:
-    the ticks t = k·T_s, k < duration_s / T_s, run through the fault schedule."""
+def test_a_fault_that_would_never_start_is_named_and_left_out():
+    """The scenario warns of exactly the fault times that no control tick of the run starts
+    (the ticks t = k·T_s, k < duration_s / T_s, run through the fault schedule), naming the
+    fault, and loads: a scenario shortened with --duration leaves its later faults out."""
     table = scenario.to_dict(scenario.load("paper_motion_8"))
     table["duration_s"] = 2.0
     dt = table["mpc"]["T_s"]
@@ -127,14 +131,41 @@ def test_a_fault_that_would_never_start_is_refused_and_every_one_that_starts_is_
         schedule = faults.FaultSchedule((fault,), len(p))
         starts = any(schedule.update(k * dt, p, dt) for k in range(ticks))
         table["faults"] = [{"time_s": time_s, "agent": 1, "kind": "freeze"}]
-        if starts:
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
             assert scenario.from_dict(table, "x.toml").faults[0].time_s == time_s
-        else:
-            with pytest.raises(ScenarioError, match=rf"^x\.toml: faults\[0\]\.time_s = "
-                                                    rf"{time_s}: must be at most 1\.975 s, or "
-                                                    r"the fault never starts"):
-                scenario.from_dict(table, "x.toml")
+        said = [w for w in caught if issubclass(w.category, FaultNeverStarts)]
+        assert len(said) == (0 if starts else 1), (time_s, [str(w.message) for w in caught])
+        if said:
+            assert re.match(rf"^x\.toml: faults\[0\]\.time_s = {time_s:g}: later than "
+                            r"1\.975 s, so the fault never starts.*the freeze fault of agent 1 "
+                            r"is left out\)$", str(said[0].message)), str(said[0].message)
         assert starts == (time_s <= 1.975), time_s       # the last tick, 1.95 s, + T_s/2
+
+
+def test_the_command_line_says_so_in_one_line_and_runs(tmp_path):
+    """``run faults_8 --duration 3``: one warning line per fault left out, then the run."""
+    import subprocess
+    import sys
+    out = subprocess.run([sys.executable, "-m", "bullet_swarm.run", "faults_8", "--duration", "3",
+                          "--no-video", "--quiet", "--out", str(tmp_path / "run")],
+                         capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    said = [line for line in out.stderr.splitlines() if "never starts" in line]
+    assert len(said) == 2 and all(line.startswith("bullet_swarm: warning: ") and
+                                  "faults_8.toml (command-line override): faults[" in line
+                                  for line in said), out.stderr
+    assert (tmp_path / "run" / "summary.json").is_file()
+
+
+def test_a_shortened_fault_scenario_runs_without_its_later_faults():
+    """faults_8 cut to 5 s, before its faults (10 s and 30 s): it runs, and its faults'
+    report is empty of effects (no crash, nobody non-cooperative)."""
+    with pytest.warns(FaultNeverStarts):
+        sc = scenario.load("faults_8").with_overrides({"duration_s": 5.0})
+    r = bs.simulate(sc)
+    assert r.summary["crashed"] == []
+    assert bool(np.all(r.log["avoiding"])), "a fault started"
 
 
 def test_a_silent_fault_needs_messages_to_stop():

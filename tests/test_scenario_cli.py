@@ -66,8 +66,6 @@ BAD = [
      "curve.kind", "{'a': 1}", "must be one of"),
     ("hostile name", GOOD.replace('name = "tiny"', 'name = "../../x"'),
      "name", "'../../x'", "must be 1 to 64 letters"),
-    ("fault at the end", GOOD + "[[faults]]\ntime_s = 0.5\nagent = 0\nkind = 'freeze'\n",
-     "faults[0].time_s", "0.5", "must be at most 0.475 s, or the fault never starts"),
     ("silent without comms", GOOD + "[[faults]]\ntime_s = 0.1\nagent = 0\nkind = 'silent'\n",
      "faults[0].kind", "'silent'", "needs comms.enabled = true"),
 ]

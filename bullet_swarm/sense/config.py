@@ -13,6 +13,7 @@ Pure configuration: no numpy state, nothing simulated.
 from __future__ import annotations
 
 import dataclasses
+import warnings
 
 from bullet_swarm.config import PYTHON_SOURCE, ScenarioError, Section, option
 
@@ -112,12 +113,17 @@ class FaultEvent(Section):
                         lo=0, hi=3)
 
 
+class FaultNeverStarts(UserWarning):
+    """A scenario's fault is later than its run's last control tick: it never happens."""
+
+
 def check_scenario(sc) -> None:
     """The rules of these sections that involve the rest of the scenario (``sc``: a
-    bullet_swarm.scenario.Scenario): fault agents that exist, faults that start before the
-    run ends, rotor loss only for a model with rotors, silence only with messages to stop, a
-    broadcast rate the control ticks can carry, an avoidance method that takes the agents'
-    views. Raises ScenarioError."""
+    bullet_swarm.scenario.Scenario): fault agents that exist, rotor loss only for a model with
+    rotors, silence only with messages to stop, a broadcast rate the control ticks can carry,
+    an avoidance method that takes the agents' views. Raises ScenarioError. A fault the run
+    ends before is not an error (a scenario shortened with ``--duration`` leaves its later
+    faults out): it gives a :class:`FaultNeverStarts` warning."""
     from bullet_swarm import registry
     file, n = PYTHON_SOURCE, sc.agents.count
     # The run's control ticks are at t = k·T_s, k < round(duration_s / T_s) (sim/loop.py), and
@@ -128,16 +134,18 @@ def check_scenario(sc) -> None:
     last_tick_s = (ticks - 1) * dt
     latest_s = last_tick_s + 0.5 * dt
     run = f"this run (duration_s = {sc.duration_s:g} s, mpc.T_s = {dt:g} s)"
-    too_late = (f"must be at most {latest_s:g} s, or the fault never starts: a fault starts "
-                f"at the control tick nearest its time, and the last control tick of {run} is "
-                f"at {last_tick_s:g} s" if ticks else
+    too_late = (f"later than {latest_s:g} s, so the fault never starts: a fault starts at the "
+                f"control tick nearest its time, and the last control tick of {run} is at "
+                f"{last_tick_s:g} s" if ticks else
                 f"the fault never starts: {run} has no control tick")
     for k, fault in enumerate(sc.faults):
         if fault.agent >= n:
             raise ScenarioError(file, f"faults[{k}].agent", fault.agent,
                                 f"must be an agent index below agents.count = {n}")
-        if fault.time_s > latest_s:
-            raise ScenarioError(file, f"faults[{k}].time_s", fault.time_s, too_late)
+        if fault.time_s > latest_s:  # a shortened run (--duration): said, not refused
+            warnings.warn(f"{sc.source}: faults[{k}].time_s = {fault.time_s:g}: {too_late} "
+                          f"(the {fault.kind} fault of agent {fault.agent} is left out)",
+                          FaultNeverStarts, stacklevel=2)
         if fault.kind == "rotor_loss" and not registry.MODELS.get(sc.model).rotors:
             raise ScenarioError(file, f"faults[{k}].kind", fault.kind,
                                 f"needs a model with rotors (model = 'quadrotor'); model "

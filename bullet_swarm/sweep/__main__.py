@@ -20,7 +20,7 @@ from pathlib import Path
 
 from bullet_swarm.config import ScenarioError
 from bullet_swarm.output.paths import OutputError
-from bullet_swarm.run import EXIT_BAD_INPUT, ArgumentParser
+from bullet_swarm.run import EXIT_BAD_INPUT, ArgumentParser, one_line_warnings
 from bullet_swarm.sim import signals
 
 EXIT_FAILED_RUNS = 1
@@ -58,6 +58,7 @@ def _positive(text: str) -> int:
 
 
 def main(argv=None) -> int:
+    one_line_warnings()
     args = parse_args(argv)
     with signals.stop_on_signals():
         try:
