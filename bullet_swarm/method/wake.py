@@ -140,9 +140,9 @@ class WakeAvoidance(AvoidanceMethod):
         slot_rows = slot_rows_compiled if self.compiled else slot_rows_numpy
         row_normal, off = slot_rows(p, v, pj, vj, fig, cyl, r_pair, inflation, lam_fix,
                                     lam_margin, config.tau_s, dt_s, horizon)
-        normals[:] = np.where(used[:, None, :, None], np.transpose(row_normal, (0, 2, 1, 3)),
-                              0.0)
-        offsets[:] = np.where(used[:, None, :], np.transpose(off, (0, 2, 1)), np.nan)
+        # the used slots' rows into the zeros and NaNs of the empty ones (no temporaries)
+        np.copyto(normals, np.transpose(row_normal, (0, 2, 1, 3)), where=used[:, None, :, None])
+        np.copyto(offsets, np.transpose(off, (0, 2, 1)), where=used[:, None, :])
         return AvoidanceRows(normals, offsets, _distinct_per_row(nbrs))
 
     def geometry(self, n: int, config: AvoidanceConfig, radius_m, airframes=None):
