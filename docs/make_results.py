@@ -126,7 +126,7 @@ SECTIONS = [
             "Ours: 16 point-mass agents on a figure-eight whose branches cross 0.6 m apart in "
             "height (no particles: point masses have no rotors)."),
     Section("crossing_16_quadrotor", "crossing_16",
-            "crossing_16 as Crazyflie quadrotors with air-particle downwash, 60 s (the height "
+            "crossing_16 as Crazyflie quadrotors with air-particle downwash (the height "
             "sweep's lowest crossing, 0.6 m apart), with 3D ORCA without the particles as the "
             "wake-free reference.", set=HEIGHT_SET | {HEIGHT_KEY: HEIGHTS_M[0]},
             configs=HEIGHT_CONFIGS),
@@ -471,9 +471,12 @@ def spec_of(sec: Section, seeds: int) -> dict:
             "grid": {METHOD_KEY: [c.where[METHOD_KEY] for c in sec.configs]}}
 
 
-def height_spec(seeds: int) -> dict:
+def height_spec(seeds: int, duration_s: float | None = None) -> dict:
+    fixed = {"agents.jitter_m": JITTER_M} | HEIGHT_SET
+    if duration_s:
+        fixed["duration_s"] = duration_s
     return {"name": f"results_{HEIGHT_SWEEP}", "scenarios": ["crossing_16"], "seeds": seeds,
-            "set": {"agents.jitter_m": JITTER_M} | HEIGHT_SET,
+            "set": fixed,
             "grid": {HEIGHT_KEY: list(HEIGHTS_M)},
             "cases": [dict(c.where) for c in HEIGHT_CONFIGS],
             "plots": {"x": HEIGHT_KEY, "metrics": [m[0] for m in HEIGHT_METRICS]}}
@@ -509,6 +512,9 @@ def main() -> None:
                          "the page says so where it shows them")
     ap.add_argument("--swarm-duration-s", type=float, default=None,
                     help="simulated time of swarm_1024's runs (default: the scenario's)")
+    ap.add_argument("--height-duration-s", type=float, default=None,
+                    help="simulated time of the height sweep's runs (default: "
+                         f"{HEIGHT_SET['duration_s']:g} s, issue 17's)")
     ap.add_argument("--work", type=Path, default=REPO / "videos" / "results",
                     help="where the sweeps go (their run folders stay there)")
     ap.add_argument("--only", nargs="*", default=None,
@@ -522,7 +528,8 @@ def main() -> None:
     seeds_for = {k: int(v) for k, v in (a.split("=") for a in args.seeds_for)}
     walls = []
     sweeps = {}
-    plan = [(HEIGHT_SWEEP, height_spec(seeds_for.get(HEIGHT_SWEEP, args.seeds)))]
+    plan = [(HEIGHT_SWEEP, height_spec(seeds_for.get(HEIGHT_SWEEP, args.seeds),
+                                       args.height_duration_s))]
     for sec in SECTIONS:
         if sec.name == "crossing_16_quadrotor":
             continue                       # the height sweep's lowest crossing
@@ -557,6 +564,7 @@ def main() -> None:
     goal_text = goals(sweeps[HEIGHT_SWEEP], sweeps["downwash_pair"])
     discussion = (DOCS / "results_discussion.md").read_text()
     command = f"python docs/make_results.py --seeds {args.seeds}" + (
+        f" --height-duration-s {args.height_duration_s:g}" if args.height_duration_s else "") + (
         " --seeds-for " + " ".join(args.seeds_for) if args.seeds_for else "") + (
         f" --swarm-duration-s {args.swarm_duration_s:g}" if args.swarm_duration_s else "")
     page = ["# Results", "",
