@@ -232,6 +232,13 @@ def test_wake_keeps_the_lower_drone_out_of_the_wake(pair_runs):
         # the baseline that must fail: 3D ORCA stacks them and the lower one sinks
         assert o["downwash_impulse_total_Ns"] > IMPULSE_BOUND_NS, o
         assert o["downwash_altitude_loss_max_m"] > LOSS_BOUND_M, o
+        # ...and the geometric measure says the same (sim/wake_band.py, the region on the
+        # bodies' footprints): the scenario's starts put the lower drone inside it (1.65 m
+        # below, 0.33 m aside, where the cone is 0.42 m wide), and the wake method takes it
+        # out within half a second, for good; 3D ORCA keeps it there for most of the run
+        assert w["wake_band_time_s"] < 0.5, w
+        assert o["wake_band_time_s"] > 10 * w["wake_band_time_s"] and \
+            o["wake_band_time_s"] > 5.0, o
 
 
 def _crossing_pair(method: str, height_wave_m: float, duration_s: float = 20.0):
