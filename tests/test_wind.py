@@ -1,6 +1,7 @@
 """Wind (bullet_swarm/physics/wind.py): the Dryden turbulence's statistics, the drag on a
 drone, the air particles carried downwind (the wake's drift below a drone, its hits on a drone
-below), the compiled and numpy particle code in moving air, and still air unchanged."""
+below), the compiled and numpy particle code in moving air, still air unchanged, and the
+scenario windy_pair: the drifted wake reaching a drone 2D ORCA's cylinder keeps beside it."""
 
 from __future__ import annotations
 
@@ -10,6 +11,7 @@ import numpy as np
 import pybullet as p
 import pytest
 
+import bullet_swarm as bs
 from bullet_swarm.config import ScenarioError
 from bullet_swarm.models.quadrotor import CrazyflieParams, QuadrotorFleet
 from bullet_swarm.physics.downwash import DownwashParams
@@ -19,6 +21,7 @@ from bullet_swarm.physics.downwash.system import ParticleSystem
 from bullet_swarm.physics.wind import (RAD_PER_S_PER_RPM, Wind, WindConfig,
                                        dryden_autocorrelation, dryden_scales)
 from bullet_swarm.physics.world import World, agent_colors
+from claims import SEEDS, distance_tolerance_m
 
 CF = CrazyflieParams()
 DW = DownwashParams()
@@ -271,3 +274,63 @@ def test_in_gusty_wind_the_wake_up_schedule_skips_no_hit():
     assert scheduled["hits"].sum() > 20
     np.testing.assert_array_equal(scheduled["hits"], brute["hits"])
     np.testing.assert_array_equal(scheduled["impulse_Ns"], brute["impulse_Ns"])
+
+
+# ----- windy_pair: the tilted wake against 2D ORCA's cylinder -----
+
+#: Simulated seconds of windy_pair per run: the pair's side-by-side approach, the upper drone
+#: 1.2-1.65 m above the lower one (they pass each other at ~14 s).
+WINDY_PAIR_S = 6.0
+
+
+@pytest.fixture(scope="module")
+def windy_pair_runs():
+    """windy_pair with 2D ORCA on each seed of claims.SEEDS, its first WINDY_PAIR_S: as packaged
+    (wind along +x, from the upper drone towards the lower one), in still air, and with the
+    mean wind reversed (blowing the wake away from the lower drone)."""
+    base = bs.load("windy_pair", {"duration_s": WINDY_PAIR_S, "avoidance.method": "orca2d"})
+    mean = np.array(base.wind.mean_mps)
+    variants = {"wind": {}, "still": {"wind.enabled": False},
+                "reversed": {"wind.mean_mps": (-mean).tolist()}}
+    runs = {}
+    for name, changes in variants.items():
+        for seed in SEEDS:
+            sc = base.with_overrides(dict(changes, seed=seed))
+            runs[name, seed] = (sc, bs.simulate(sc, threads=1))
+    return base, runs
+
+
+def _impulse_down_Ns(result) -> np.ndarray:
+    """Each drone's downward impulse from the air particles over the run (n,), N·s."""
+    return -result.log["downwash_impulse_Ns"][:, :, 2].sum(axis=0)
+
+
+def test_windy_pair_the_drifted_wake_reaches_the_drone_beside_the_cylinder(windy_pair_runs):
+    """2D ORCA keeps the pair's centres 2r apart horizontally (up to the tolerance derived in
+    tests/claims.py) in every run, so neither drone is above the other; yet in the wind the
+    upper drone's wake, carried downwind by W times the jet's travel time, hits the lower one on
+    every seed: at each hit the hitting drone is at least 1 m above and the lower one lies
+    downwind of it by the cylinder's width, not under it. The baselines must fail: on the same
+    seeds in still air the lower drone gets at most a fifth of that impulse, seed by seed
+    (the still-air wake's edge barely reaches rotors 2r away), and with the wind reversed (the
+    wake carried away from it) at most a fifth of the windy total."""
+    base, runs = windy_pair_runs
+    wind_dir = np.array(base.wind.mean_mps) / np.linalg.norm(base.wind.mean_mps)
+    impulses = {key: _impulse_down_Ns(r) for key, (_, r) in runs.items()}
+    for (name, seed), (sc, r) in runs.items():
+        tol = distance_tolerance_m(sc, r.log, rigid_body=True)
+        assert r.summary["min_horizontal_distance_m"] >= 2 * sc.agents.radius_m - tol, (name, seed)
+    for seed in SEEDS:
+        sc, r = runs["wind", seed]
+        tol = distance_tolerance_m(sc, r.log, rigid_body=True)
+        hits = r.log["downwash_hits"]
+        assert hits[:, 0].sum() == 0 and hits[:, 1].sum() > 0, (seed, hits.sum(axis=0))
+        apart = r.log["positions_m"][:, 1] - r.log["positions_m"][:, 0]     # lower − upper
+        at_hits = apart[hits[:, 1] > 0]
+        assert (-at_hits[:, 2]).min() > 1.0, seed                   # the hitting drone above
+        assert (at_hits[:, :2] @ wind_dir[:2]).min() >= 2 * sc.agents.radius_m - tol, seed
+        windy, still = impulses["wind", seed][1], impulses["still", seed][1]
+        assert windy > 5.0 * still, (seed, windy, still)
+    windy_total = sum(impulses["wind", seed][1] for seed in SEEDS)
+    reversed_total = sum(impulses["reversed", seed][1] for seed in SEEDS)
+    assert reversed_total < 0.2 * windy_total, (reversed_total, windy_total)
