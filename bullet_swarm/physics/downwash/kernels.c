@@ -163,6 +163,67 @@ static int64_t finish_block(double *restrict data, int64_t stride, const int64_t
                             int64_t *restrict out_i, double *restrict out_f,
                             int64_t out_stride, int64_t m);
 
+/* Per particle of a block: the distance travelled at the window's start and end (S0, S1),
+   what is left of its path (LEN), its look-ahead L² (LA2), its speed at the window's end (U1)
+   and how far its query box is widened (WIDEN). Lane by lane, no row aliases another. */
+WIDEST static void figures(int64_t k, double t0, double t1, double v, double margin,
+                           double radius, double lookahead, const double *restrict u0r,
+                           const double *restrict corer, const double *restrict birthr,
+                           const double *restrict deathr, double *restrict s0r,
+                           double *restrict s1r, double *restrict lenr, double *restrict la2r,
+                           double *restrict u1r, double *restrict widenr)
+{
+    for (int64_t a = 0; a < k; a++) {
+        /* Q, CORE2, CORE_T as emission computes them (the same floats; fewer rows to read) */
+        double u0 = u0r[a], core = corer[a], q = 2.0 * u0 * core, c2 = core * core;
+        double ct = core / u0, birth = birthr[a];
+        double s = distance_at(t1 - birth, u0, core, q, c2, ct);
+        double s0 = distance_at(t0 - birth, u0, core, q, c2, ct);
+        double left = distance_at(deathr[a] - birth, u0, core, q, c2, ct) - s;
+        left = left > 0.0 ? left : 0.0;
+        s1r[a] = s;
+        s0r[a] = s0;
+        lenr[a] = left;
+        /* its look-ahead L: LOOKAHEAD_M, or less if no drone farther can reach it in its life */
+        double la = margin + v * (deathr[a] - t1);
+        la = la < lookahead ? la : lookahead;
+        la = la > 0.0 ? la : 0.0;
+        la2r[a] = la * la;
+        /* the query box is widened by max(L, r) (+ 1 nm against rounding) */
+        widenr[a] = (la > radius ? la : radius) + 1e-9;
+        double ratio = core / (s > 1e-12 ? s : 1e-12);           /* particles.speed_at */
+        u1r[a] = u0 * (ratio < 1.0 ? ratio : 1.0);
+    }
+}
+
+/* Per particle of a block: its query box [lo, hi], its segment from x0 (the window's start)
+   to where it dies widened by WIDEN (every drone that can count for it), and its group key,
+   the hashed horizontal cell of its position at the window's end. */
+WIDEST static void boxes(int64_t k, const double *restrict ox, const double *restrict oy,
+                         const double *restrict oz, const double *restrict dx,
+                         const double *restrict dy, const double *restrict dz,
+                         const double *restrict s0r, const double *restrict s1r,
+                         const double *restrict lenr, const double *restrict widenr,
+                         double *restrict lox, double *restrict loy, double *restrict loz,
+                         double *restrict hix, double *restrict hiy, double *restrict hiz,
+                         int64_t *restrict key, double inv_cell, uint64_t group_mask)
+{
+    for (int64_t a = 0; a < k; a++) {
+        double s0 = s0r[a], s = s1r[a], far = s + lenr[a], widen = widenr[a];
+        double p0 = ox[a] + s0 * dx[a], p1 = ox[a] + far * dx[a];
+        lox[a] = (p0 < p1 ? p0 : p1) - widen;
+        hix[a] = (p0 < p1 ? p1 : p0) + widen;
+        p0 = oy[a] + s0 * dy[a], p1 = oy[a] + far * dy[a];
+        loy[a] = (p0 < p1 ? p0 : p1) - widen;
+        hiy[a] = (p0 < p1 ? p1 : p0) + widen;
+        p0 = oz[a] + s0 * dz[a], p1 = oz[a] + far * dz[a];
+        loz[a] = (p0 < p1 ? p0 : p1) - widen;
+        hiz[a] = (p0 < p1 ? p1 : p0) + widen;
+        key[a] = (int64_t)bucket(cell_index(ox[a] + s * dx[a], inv_cell),
+                                 cell_index(oy[a] + s * dy[a], inv_cell), group_mask);
+    }
+}
+
 /* Up to this many drones, every particle due is tested against all of them (as fast as the
    grid there, without its sorting). */
 #define ALL_PAIRS_MAX 32
@@ -186,41 +247,13 @@ static int64_t cull_block(double *restrict data, int64_t stride, const int64_t *
     }
     double *w[WORK_ROWS];
     for (int f = 0; f < WORK_ROWS; f++) w[f] = work + f * block;
-    /* the query box of each particle: its segment from x0 (window's start) to where it dies,
-       widened by max(L, r) (+ 1 nm against rounding): every drone that can count for it */
     int all_pairs = grid->n <= ALL_PAIRS_MAX;
-    for (int64_t a = 0; a < k; a++) {
-        /* Q, CORE2, CORE_T as emission computes them (the same floats; fewer rows to read) */
-        double u0 = w[U0][a], core = w[CORE][a], q = 2.0 * u0 * core, c2 = core * core;
-        double ct = core / u0, birth = w[BIRTH_T][a];
-        double s = distance_at(t1 - birth, u0, core, q, c2, ct);
-        double s0 = distance_at(t0 - birth, u0, core, q, c2, ct);
-        double left = distance_at(w[DEATH_T][a] - birth, u0, core, q, c2, ct) - s;
-        left = left > 0.0 ? left : 0.0;
-        w[S1][a] = s;
-        w[S0][a] = s0;
-        w[LEN][a] = left;
-        /* its look-ahead L: LOOKAHEAD_M, or less if no drone farther can reach it in its life */
-        double la = margin + v * (w[DEATH_T][a] - t1);
-        la = la < lookahead ? la : lookahead;
-        la = la > 0.0 ? la : 0.0;
-        w[LA2][a] = la * la;
-        double widen = (la > radius ? la : radius) + 1e-9;
-        double ratio = core / (s > 1e-12 ? s : 1e-12);           /* particles.speed_at */
-        w[U1][a] = u0 * (ratio < 1.0 ? ratio : 1.0);
-        if (all_pairs) continue;
-        double far = s + left;
-        for (int c = 0; c < 3; c++) {
-            double o = w[OX + c][a], d = w[DX + c][a];
-            double p0 = o + s0 * d, p1 = o + far * d;
-            w[LO + c][a] = (p0 < p1 ? p0 : p1) - widen;
-            w[HI + c][a] = (p0 < p1 ? p1 : p0) + widen;
-        }
-        /* grouped by the horizontal cell of its position at the window's end */
-        key[a] = (int64_t)bucket(cell_index(w[OX][a] + s * w[DX][a], grid->inv_cell),
-                                 cell_index(w[OY][a] + s * w[DY][a], grid->inv_cell),
-                                 group_mask);
-    }
+    figures(k, t0, t1, v, margin, radius, lookahead, w[U0], w[CORE], w[BIRTH_T], w[DEATH_T],
+            w[S0], w[S1], w[LEN], w[LA2], w[U1], w[WIDEN]);
+    if (!all_pairs)
+        boxes(k, w[OX], w[OY], w[OZ], w[DX], w[DY], w[DZ], w[S0], w[S1], w[LEN], w[WIDEN],
+              w[LO], w[LO_Y], w[LO_Z], w[HI], w[HI_Y], w[HI_Z], key, grid->inv_cell,
+              group_mask);
     if (all_pairs) {                /* a few drones: each particle against all of them */
         for (int64_t a = 0; a < k; a++) w[H2][a] = w[W2][a] = w[G2][a] = w[K1][a] = INFINITY;
         for (int64_t j = 0; j < grid->n; j++) {
@@ -288,27 +321,24 @@ static void grid_pairs(int64_t k, Grid *grid, double **w, int64_t *restrict perm
     }
 }
 
-/* A block's wake-up times and rays from the minima (see cull_block). */
-static int64_t finish_block(double *restrict data, int64_t stride, const int64_t *restrict due,
-                            int64_t k, double **w, double t0, double t1, double v,
-                            double margin, double radius, double lookahead,
-                            int64_t *restrict out_i, double *restrict out_f,
-                            int64_t out_stride, int64_t m)
+/* A block's wake-up times (WAKE) from the minima (see cull_block), lane by lane. */
+WIDEST static void wake_times(int64_t k, double t1, double v, double margin, double radius,
+                              double window, const double *restrict la2r,
+                              const double *restrict h2, const double *restrict w2,
+                              const double *restrict speed, const double *restrict s1r,
+                              const double *restrict lenr, const double *restrict corer,
+                              const double *restrict u0r, const double *restrict k1,
+                              const double *restrict death, double *restrict wake)
 {
-    double *restrict check = data + CHECK_T * stride;
-    double inv_v = 1.0 / v, r2 = radius * radius;
-    double *restrict wake = w[WAKE];
-    const double *restrict h2 = w[H2], *restrict w2 = w[W2], *restrict speed = w[U1];
-    const double *restrict death = w[DEATH_T];
-    double window = t1 - t0;
+    double inv_v = 1.0 / v;
     for (int64_t a = 0; a < k; a++) {
-        double limit2 = w[LA2][a], far_slow = (sqrt(limit2) - margin) * inv_v;
+        double limit2 = la2r[a], far_slow = (sqrt(limit2) - margin) * inv_v;
         double h = h2[a] < limit2 ? h2[a] : limit2, d = w2[a] < limit2 ? w2[a] : limit2;
         double slow = (sqrt(h > 0.0 ? h : 0.0) - margin) * inv_v;
         double fast = (sqrt(d > 0.0 ? d : 0.0) - margin) / (speed[a] + v);
         /* catching up from behind: the particle never slows below its speed where it dies */
-        double end = w[S1][a] + w[LEN][a], ratio = w[CORE][a] / (end > 1e-12 ? end : 1e-12);
-        double slowest = w[U0][a] * (ratio < 1.0 ? ratio : 1.0), gap = w[K1][a];
+        double end = s1r[a] + lenr[a], ratio = corer[a] / (end > 1e-12 ? end : 1e-12);
+        double slowest = u0r[a] * (ratio < 1.0 ? ratio : 1.0), gap = k1[a];
         double catch = v > slowest ? (gap - radius - slowest * window) / (v - slowest)
                        : gap > radius + slowest * window ? INFINITY : -INFINITY;
         catch = catch < far_slow ? catch : far_slow;
@@ -317,6 +347,21 @@ static int64_t finish_block(double *restrict data, int64_t stride, const int64_t
         double t = t1 + (delay > 0.0 ? delay : 0.0);
         wake[a] = t < death[a] ? t : INFINITY;
     }
+}
+
+/* A block's wake-up times and rays from the minima (see cull_block). */
+static int64_t finish_block(double *restrict data, int64_t stride, const int64_t *restrict due,
+                            int64_t k, double **w, double t0, double t1, double v,
+                            double margin, double radius, double lookahead,
+                            int64_t *restrict out_i, double *restrict out_f,
+                            int64_t out_stride, int64_t m)
+{
+    double *restrict check = data + CHECK_T * stride;
+    double r2 = radius * radius;
+    double *restrict wake = w[WAKE];
+    const double *restrict death = w[DEATH_T];
+    wake_times(k, t1, v, margin, radius, t1 - t0, w[LA2], w[H2], w[W2], w[U1], w[S1], w[LEN],
+               w[CORE], w[U0], w[K1], death, wake);
     for (int64_t a = 0; a < k; a++) {
         check[due[a]] = wake[a];
         if (w[G2][a] <= r2 && death[a] > t0) {

@@ -68,11 +68,11 @@ if platform.machine().lower() in ("x86_64", "amd64"):
     _FLAGS.append("-mprefer-vector-width=512")    # (the AVX-512 build of kernels.c's pairs)
 
 #: Scratch rows of the cull's work array after the gathered fields 0..DEATH_T: per particle
-#: due, in storage order (S0 ... LEN; LO, HI: 3 rows each, its query box), then the rows the
+#: due, in storage order (S0 ... WIDEN; LO, HI: 3 rows each, its query box), then the rows the
 #: drone pairs read and write, grouped by grid bucket (Z...).
-_SCRATCH = ("S0", "S1", "U1", "H2", "W2", "G2", "K1", "WAKE", "LEN", "LA2", "LO", "LO_Y",
-            "LO_Z", "HI", "HI_Y", "HI_Z", "ZOX", "ZOY", "ZOZ", "ZDX", "ZDY", "ZDZ", "ZEM", "ZS0",
-            "ZS1", "ZLEN", "ZLA2", "ZH2", "ZW2", "ZG2", "ZK1")
+_SCRATCH = ("S0", "S1", "U1", "H2", "W2", "G2", "K1", "WAKE", "LEN", "LA2", "WIDEN", "LO",
+            "LO_Y", "LO_Z", "HI", "HI_Y", "HI_Z", "ZOX", "ZOY", "ZOZ", "ZDX", "ZDY", "ZDZ", "ZEM",
+            "ZS0", "ZS1", "ZLEN", "ZLA2", "ZH2", "ZW2", "ZG2", "ZK1")
 _SCRATCH_ROWS = {name: pt.DEATH_T + 1 + k for k, name in enumerate(_SCRATCH)}
 _WORK_ROWS = pt.DEATH_T + 1 + len(_SCRATCH)
 #: Particles due looked at per block: the work array holds one block (400 kB: it stays in
