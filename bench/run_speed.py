@@ -21,8 +21,8 @@ stays >= 8x real time): the particle row without disturbances and with all of th
 figure on a shared machine (the load average is printed before and after). The disturbances
 are the packaged scenarios' own, read from them: faults_8's sensing noise (1 cm), messages
 (20 Hz, 100 ms late, 20 % lost, conservative ORCA radius) and full responsibility towards a
-non-responsive drone; windy_pair's wind (1 m/s steady, Dryden turbulence W20 = 1 m/s: drag on
-every drone, the particles carried downwind); one fault, faults_8's rotor loss (drone 2 loses
+non-responsive drone; windy_pair's wind (its steady wind and Dryden turbulence: drag on every
+drone, the particles carried downwind); one fault, faults_8's rotor loss (drone 2 loses
 rotor 0, falls and crashes), at half the simulated time. Also the phases' ms per control tick
 (the loop's timers: field, avoidance, MPC, model = physics with its force sources, log) and
 the simulated seconds per CPU second of the whole run (less sensitive to the machine's load).

@@ -8,7 +8,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-import pybullet as p
 import pytest
 
 import bullet_swarm as bs
@@ -22,6 +21,7 @@ from bullet_swarm.physics.wind import (RAD_PER_S_PER_RPM, Wind, WindConfig,
                                        dryden_autocorrelation, dryden_scales)
 from bullet_swarm.physics.world import World, agent_colors
 from claims import SEEDS, distance_tolerance_m
+from pinning import Pin
 
 CF = CrazyflieParams()
 DW = DownwashParams()
@@ -142,28 +142,6 @@ def test_the_compiled_drag_computes_what_the_numpy_formula_does():
 
 # ----- the wake carried by the wind -----
 
-class Pin:
-    """Puts the drones ``pinned`` back at their start, level and at rest, every step."""
-
-    moves_bodies = True
-
-    def __init__(self, client: int, positions: np.ndarray, pinned) -> None:
-        self.client, self.positions, self.pinned = client, positions, list(pinned)
-
-    def wrench(self, fleet, step_index, state):
-        for j in self.pinned:
-            p.resetBasePositionAndOrientation(fleet.body_ids[j], self.positions[j].tolist(),
-                                              [0, 0, 0, 1], physicsClientId=self.client)
-            p.resetBaseVelocity(fleet.body_ids[j], [0, 0, 0], [0, 0, 0],
-                                physicsClientId=self.client)
-
-    def log_fields(self):
-        return {}
-
-    def log_row(self):
-        return {}
-
-
 #: The emitter, and two sensors 1 m below it: straight below, and where the 2 m/s wind
 #: (along +x) carries its wake (the drift predicted at 1 m, 0.38 m).
 EMITTER = np.array([0.0, 0.0, 2.5])
@@ -195,7 +173,7 @@ def _wake_flight(wind_mps: float, compiled: bool = True, seconds: float = 1.0,
         air = Wind(config, 0, 1 / HZ) if config.enabled else None
         start = np.vstack([EMITTER, SENSORS])
         fleet = QuadrotorFleet(w, start, agent_colors(3), air=air)
-        fleet.add_force_source(Pin(w.client, start, range(3)))
+        fleet.add_force_source(Pin(w.client, start))
         system = ParticleSystem(w, fleet, params, seed=1, compiled=compiled)
         fleet.add_force_source(system)
         offsets = {0.5: [], 1.0: []}
