@@ -17,6 +17,7 @@
 #endif
 
 #include <math.h>
+#include <stddef.h>
 #include <stdint.h>
 
 /* The drone-pair loop is built for the widest vectors the CPU has (AVX-512, AVX2, else SSE2),
@@ -40,37 +41,44 @@ static double distance_at(double age, double u0, double core, double q, double c
     return u0 * (age < core_t ? age : core_t) + sqrt(beyond > core2 ? beyond : core2) - core;
 }
 
-/* the pairs with drone j (at c) of the k particles given: running minima over the drones of
-   h² (to the path left, s in [s1, s1 + len]), |c - x1|², the squared distance from the
-   window's segment (s in [s0, s1]) and, over the drones with h² <= limit2 (its L²), how far the
-   particle is ahead of the drone along its line (s1 - along) */
-WIDEST static void pairs(int64_t k, double cx, double cy, double cz, double j,
-                  const double *restrict ox, const double *restrict oy,
-                  const double *restrict oz, const double *restrict dx,
-                  const double *restrict dy, const double *restrict dz,
-                  const double *restrict emitter, const double *restrict s0,
-                  const double *restrict s1, const double *restrict len,
-                  const double *restrict limit2, double *restrict h2, double *restrict w2,
-                  double *restrict g2, double *restrict k1)
+/* the pairs of the k particles given with m drones (cand[0, m), or 0 .. m - 1 when cand is
+   NULL; centres of stride centre_stride): running minima over the drones of h² (to the path
+   left, s in [s1, s1 + len]), |c - x1|², the squared distance from the window's segment
+   (s in [s0, s1]) and, over the drones with h² <= limit2 (its L²), how far the particle is
+   ahead of the drone along its line (s1 - along); its emitter is never a target */
+WIDEST static void pairs(int64_t k, const double *restrict centres, int64_t centre_stride,
+                         const int64_t *restrict cand, int64_t m,
+                         const double *restrict ox, const double *restrict oy,
+                         const double *restrict oz, const double *restrict dx,
+                         const double *restrict dy, const double *restrict dz,
+                         const double *restrict emitter, const double *restrict s0,
+                         const double *restrict s1, const double *restrict len,
+                         const double *restrict limit2, double *restrict h2,
+                         double *restrict w2, double *restrict g2, double *restrict k1)
 {
-    for (int64_t a = 0; a < k; a++) {
-        double wx = cx - ox[a], wy = cy - oy[a], wz = cz - oz[a];
-        double along = wx * dx[a] + wy * dy[a] + wz * dz[a];
-        double perp2 = wx * wx + wy * wy + wz * wz - along * along;
-        perp2 = emitter[a] == j ? INFINITY : perp2;
-        double ahead = along - s1[a];
-        double to_point = perp2 + ahead * ahead;
-        double up = ahead > 0.0 ? ahead : 0.0;
-        double past = ahead - (up < len[a] ? up : len[a]);
-        double beside = perp2 + past * past;
-        double lo = along > s0[a] ? along : s0[a];
-        double off = along - (lo < s1[a] ? lo : s1[a]);
-        double seg = perp2 + off * off;
-        double gap = beside <= limit2[a] ? s1[a] - along : INFINITY;   /* behind by */
-        w2[a] = to_point < w2[a] ? to_point : w2[a];
-        h2[a] = beside < h2[a] ? beside : h2[a];
-        g2[a] = seg < g2[a] ? seg : g2[a];
-        k1[a] = gap < k1[a] ? gap : k1[a];
+    for (int64_t e = 0; e < m; e++) {
+        int64_t jj = cand != NULL ? cand[e] : e;
+        const double *c = centres + jj * centre_stride;
+        double cx = c[0], cy = c[1], cz = c[2], j = (double)jj;
+        for (int64_t a = 0; a < k; a++) {
+            double wx = cx - ox[a], wy = cy - oy[a], wz = cz - oz[a];
+            double along = wx * dx[a] + wy * dy[a] + wz * dz[a];
+            double perp2 = wx * wx + wy * wy + wz * wz - along * along;
+            perp2 = emitter[a] == j ? INFINITY : perp2;
+            double ahead = along - s1[a];
+            double to_point = perp2 + ahead * ahead;
+            double up = ahead > 0.0 ? ahead : 0.0;
+            double past = ahead - (up < len[a] ? up : len[a]);
+            double beside = perp2 + past * past;
+            double lo = along > s0[a] ? along : s0[a];
+            double off = along - (lo < s1[a] ? lo : s1[a]);
+            double seg = perp2 + off * off;
+            double gap = beside <= limit2[a] ? s1[a] - along : INFINITY;   /* behind by */
+            w2[a] = to_point < w2[a] ? to_point : w2[a];
+            h2[a] = beside < h2[a] ? beside : h2[a];
+            g2[a] = seg < g2[a] ? seg : g2[a];
+            k1[a] = gap < k1[a] ? gap : k1[a];
+        }
     }
 }
 
@@ -154,9 +162,9 @@ static int64_t grid_query(Grid *g, const double *lo, const double *hi)
     return m;
 }
 
-static void grid_pairs(int64_t k, Grid *grid, double **w, int64_t *restrict perm,
-                       const int64_t *restrict key, int64_t *restrict count,
-                       uint64_t group_mask);
+static void grid_pairs(int64_t k, int64_t block, Grid *grid, double **w,
+                       int64_t *restrict perm, const int64_t *restrict key,
+                       int64_t *restrict count, uint64_t group_mask);
 static int64_t finish_block(double *restrict data, int64_t stride, const int64_t *restrict due,
                             int64_t k, double **w, double t0, double t1, double v,
                             double margin, double radius, double lookahead,
@@ -256,23 +264,26 @@ static int64_t cull_block(double *restrict data, int64_t stride, const int64_t *
               group_mask);
     if (all_pairs) {                /* a few drones: each particle against all of them */
         for (int64_t a = 0; a < k; a++) w[H2][a] = w[W2][a] = w[G2][a] = w[K1][a] = INFINITY;
-        for (int64_t j = 0; j < grid->n; j++) {
-            const double *c = grid->centres + j * grid->centre_stride;
-            pairs(k, c[0], c[1], c[2], (double)j, w[OX], w[OY], w[OZ], w[DX], w[DY], w[DZ],
-                  w[EMITTER], w[S0], w[S1], w[LEN], w[LA2], w[H2], w[W2], w[G2], w[K1]);
-        }
+        pairs(k, grid->centres, grid->centre_stride, NULL, grid->n, w[OX], w[OY], w[OZ], w[DX],
+              w[DY], w[DZ], w[EMITTER], w[S0], w[S1], w[LEN], w[LA2], w[H2], w[W2], w[G2],
+              w[K1]);
     } else {
-        grid_pairs(k, grid, w, perm, key, count, group_mask);
+        grid_pairs(k, block, grid, w, perm, key, count, group_mask);
     }
     return finish_block(data, stride, due, k, w, t0, t1, v, margin, radius, lookahead, out_i,
                         out_f, out_stride, m);
 }
 
+/* A group's particles are laid out in the Z rows padded to a whole number of these (copies of
+   its last particle, whose minima are dropped): the pairs' loop then runs on whole vectors
+   (AVX-512: 8 doubles), with no scalar remainder. */
+#define PAD_LANES 8
+
 /* The pairs of a block through the grid: the particles sorted by bucket, each bucket's
    against the drones in the box of its particles' boxes; the minima back in block order. */
-static void grid_pairs(int64_t k, Grid *grid, double **w, int64_t *restrict perm,
-                       const int64_t *restrict key, int64_t *restrict count,
-                       uint64_t group_mask)
+static void grid_pairs(int64_t k, int64_t block, Grid *grid, double **w,
+                       int64_t *restrict perm, const int64_t *restrict key,
+                       int64_t *restrict count, uint64_t group_mask)
 {
     /* counting sort of the block by group (the hashed cell of each particle's position):
        perm[count[b] .. count[b + 1]) */
@@ -285,15 +296,9 @@ static void grid_pairs(int64_t k, Grid *grid, double **w, int64_t *restrict perm
     count[buckets] = k;
     static const int SORTED_FROM[] = {OX, OY, OZ, DX, DY, DZ, EMITTER, S0, S1, LEN, LA2};
     static const int SORTED_TO[] = {ZOX, ZOY, ZOZ, ZDX, ZDY, ZDZ, ZEM, ZS0, ZS1, ZLEN, ZLA2};
-    for (unsigned f = 0; f < sizeof SORTED_FROM / sizeof SORTED_FROM[0]; f++) {
-        const double *restrict src = w[SORTED_FROM[f]];
-        double *restrict dst = w[SORTED_TO[f]];
-        for (int64_t q = 0; q < k; q++) dst[q] = src[perm[q]];
-    }
-    for (int64_t q = 0; q < k; q++) w[ZH2][q] = w[ZW2][q] = w[ZG2][q] = w[ZK1][q] = INFINITY;
     for (int64_t b = 0; b < buckets; b++) {
-        int64_t q0 = count[b], q1 = count[b + 1];
-        if (q0 == q1) continue;
+        int64_t q0 = count[b], q1 = count[b + 1], size = q1 - q0;
+        if (size == 0) continue;
         double lo[3] = {INFINITY, INFINITY, INFINITY}, hi[3] = {-INFINITY, -INFINITY, -INFINITY};
         for (int64_t q = q0; q < q1; q++) {
             int64_t a = perm[q];
@@ -303,21 +308,34 @@ static void grid_pairs(int64_t k, Grid *grid, double **w, int64_t *restrict perm
             }
         }
         int64_t nc = grid_query(grid, lo, hi);
-        for (int64_t e = 0; e < nc; e++) {
-            int64_t j = grid->cand[e];
-            const double *c = grid->centres + j * grid->centre_stride;
-            pairs(q1 - q0, c[0], c[1], c[2], (double)j, w[ZOX] + q0, w[ZOY] + q0,
-                  w[ZOZ] + q0, w[ZDX] + q0, w[ZDY] + q0, w[ZDZ] + q0, w[ZEM] + q0,
-                  w[ZS0] + q0, w[ZS1] + q0, w[ZLEN] + q0, w[ZLA2] + q0, w[ZH2] + q0,
-                  w[ZW2] + q0, w[ZG2] + q0, w[ZK1] + q0);
+        if (nc == 0) {
+            for (int64_t q = q0; q < q1; q++) {
+                int64_t a = perm[q];
+                w[H2][a] = w[W2][a] = w[G2][a] = w[K1][a] = INFINITY;
+            }
+            continue;
         }
-    }
-    for (int64_t q = 0; q < k; q++) {
-        int64_t a = perm[q];
-        w[H2][a] = w[ZH2][q];
-        w[W2][a] = w[ZW2][q];
-        w[G2][a] = w[ZG2][q];
-        w[K1][a] = w[ZK1][q];
+        /* the group in the Z rows from 0, padded (within the rows' length) */
+        int64_t padded = (size + PAD_LANES - 1) / PAD_LANES * PAD_LANES;
+        padded = padded <= block ? padded : size;
+        for (unsigned f = 0; f < sizeof SORTED_FROM / sizeof SORTED_FROM[0]; f++) {
+            const double *restrict src = w[SORTED_FROM[f]];
+            double *restrict dst = w[SORTED_TO[f]];
+            for (int64_t q = 0; q < size; q++) dst[q] = src[perm[q0 + q]];
+            for (int64_t q = size; q < padded; q++) dst[q] = dst[size - 1];
+        }
+        for (int64_t q = 0; q < padded; q++)
+            w[ZH2][q] = w[ZW2][q] = w[ZG2][q] = w[ZK1][q] = INFINITY;
+        pairs(padded, grid->centres, grid->centre_stride, grid->cand, nc, w[ZOX], w[ZOY],
+              w[ZOZ], w[ZDX], w[ZDY], w[ZDZ], w[ZEM], w[ZS0], w[ZS1], w[ZLEN], w[ZLA2], w[ZH2],
+              w[ZW2], w[ZG2], w[ZK1]);
+        for (int64_t q = 0; q < size; q++) {
+            int64_t a = perm[q0 + q];
+            w[H2][a] = w[ZH2][q];
+            w[W2][a] = w[ZW2][q];
+            w[G2][a] = w[ZG2][q];
+            w[K1][a] = w[ZK1][q];
+        }
     }
 }
 
@@ -444,7 +462,7 @@ void emit_disc(int64_t k, int64_t per, const double *restrict u, double prop_rad
 }
 
 /* particles.particle_columns into out (N_FIELDS rows of stride out_stride) */
-void emit_columns(int64_t k, int64_t per, const double *restrict world,
+WIDEST void emit_columns(int64_t k, int64_t per, const double *restrict world,
                   const double *restrict inv_cos, const double *restrict hubs,
                   const double *restrict thrust, const double *restrict drone,
                   const double *restrict drone_thrust, const double *restrict birth,
@@ -452,42 +470,63 @@ void emit_columns(int64_t k, int64_t per, const double *restrict world,
                   double core_factor, double inv_rate, double lifetime, double *restrict out,
                   int64_t out_stride)
 {
-    double *f[N_FIELDS];
-    for (int q = 0; q < N_FIELDS; q++) f[q] = out + q * out_stride;
+    /* one pointer per field row, none aliasing another or the inputs */
+    double *restrict ox = out + OX * out_stride, *restrict oy = out + OY * out_stride;
+    double *restrict oz = out + OZ * out_stride, *restrict dx = out + DX * out_stride;
+    double *restrict dy = out + DY * out_stride, *restrict dz = out + DZ * out_stride;
+    double *restrict od = out + OD * out_stride, *restrict oo = out + OO * out_stride;
+    double *restrict one = out + ONE * out_stride, *restrict u0r = out + U0 * out_stride;
+    double *restrict corer = out + CORE * out_stride, *restrict qr = out + Q * out_stride;
+    double *restrict core2r = out + CORE2 * out_stride;
+    double *restrict core_tr = out + CORE_T * out_stride;
+    double *restrict emitter = out + EMITTER * out_stride;
+    double *restrict momentumr = out + MOMENTUM * out_stride;
+    double *restrict birth_t = out + BIRTH_T * out_stride;
+    double *restrict death_t = out + DEATH_T * out_stride;
+    double *restrict check_t = out + CHECK_T * out_stride;
+    double *restrict fate = out + FATE * out_stride;
+    double *restrict birth_steps = out + BIRTH_STEP * out_stride;
     for (int64_t i = 0; i < k; i++) {
         double speed0 = speed_factor * sqrt(thrust[i] * inv_2rhoA);
         double core = decay * sqrt(drone_thrust[i] * core_factor) / speed0;
         double q = 2.0 * speed0 * core, core2 = core * core, core_t = core / speed0;
-        double momentum = thrust[i] * inv_rate;
-        const double *w = world + i * 6 * per;   /* (3, 2, per) of rotor i */
+        double momentum = thrust[i] * inv_rate, emitted_by = drone[i];
+        double hx = hubs[3 * i], hy = hubs[3 * i + 1], hz = hubs[3 * i + 2];
+        /* (3, 2, per) of rotor i: the offsets and the directions along x, y and z */
+        const double *restrict wox = world + i * 6 * per, *restrict wdx = wox + per;
+        const double *restrict woy = wox + 2 * per, *restrict wdy = wox + 3 * per;
+        const double *restrict woz = wox + 4 * per, *restrict wdz = wox + 5 * per;
+        const double *restrict ic = inv_cos + i * per, *restrict born = birth + i * per;
+        int64_t e0 = i * per;
         for (int64_t p = 0; p < per; p++) {
-            int64_t e = i * per + p;
-            double o[3], d[3];
-            for (int c = 0; c < 3; c++) {
-                o[c] = w[2 * c * per + p] + hubs[3 * i + c];
-                d[c] = w[(2 * c + 1) * per + p] / inv_cos[e];
-                f[OX + c][e] = o[c];
-                f[DX + c][e] = d[c];
-            }
-            f[OD][e] = o[0] * d[0] + o[1] * d[1] + o[2] * d[2];
-            f[OO][e] = o[0] * o[0] + o[1] * o[1] + o[2] * o[2];
-            f[ONE][e] = 1.0;
-            f[U0][e] = speed0;
-            f[CORE][e] = core;
-            f[Q][e] = q;
-            f[CORE2][e] = core2;
-            f[CORE_T][e] = core_t;
-            f[EMITTER][e] = drone[i];
-            f[MOMENTUM][e] = momentum * inv_cos[e];
+            int64_t e = e0 + p;
+            double o0 = wox[p] + hx, o1 = woy[p] + hy, o2 = woz[p] + hz;
+            double d0 = wdx[p] / ic[p], d1 = wdy[p] / ic[p], d2 = wdz[p] / ic[p];
+            ox[e] = o0;
+            oy[e] = o1;
+            oz[e] = o2;
+            dx[e] = d0;
+            dy[e] = d1;
+            dz[e] = d2;
+            od[e] = o0 * d0 + o1 * d1 + o2 * d2;
+            oo[e] = o0 * o0 + o1 * o1 + o2 * o2;
+            one[e] = 1.0;
+            u0r[e] = speed0;
+            corer[e] = core;
+            qr[e] = q;
+            core2r[e] = core2;
+            core_tr[e] = core_t;
+            emitter[e] = emitted_by;
+            momentumr[e] = momentum * ic[p];
             /* where the straight path meets the ground plane, and when (time_to_travel) */
-            double s = (o[2] > 0.0 ? o[2] : 0.0) / (-d[2] > 1e-9 ? -d[2] : 1e-9);
+            double s = (o2 > 0.0 ? o2 : 0.0) / (-d2 > 1e-9 ? -d2 : 1e-9);
             double hi = s > core ? s : core;
             double t_ground = (s < core ? s : core) / speed0 + (hi * hi - core * core) / q;
-            f[BIRTH_T][e] = birth[e];
-            f[DEATH_T][e] = birth[e] + (t_ground < lifetime ? t_ground : lifetime);
-            f[CHECK_T][e] = birth[e];
-            f[FATE][e] = t_ground < lifetime ? GROUNDS : EXPIRES;
-            f[BIRTH_STEP][e] = birth_step;
+            birth_t[e] = born[p];
+            death_t[e] = born[p] + (t_ground < lifetime ? t_ground : lifetime);
+            check_t[e] = born[p];
+            fate[e] = t_ground < lifetime ? GROUNDS : EXPIRES;
+            birth_steps[e] = birth_step;
         }
     }
 }
