@@ -597,14 +597,14 @@ def test_a_compiled_emission_that_disagrees_fails_the_flight_comparison(stacked_
     """End to end: compiled kernels whose emission gives momenta 1e-4 too large (all else
     unchanged) do not fly the same as the numpy code."""
     from bullet_swarm.physics.downwash import native
-    columns = native.Kernels.particle_columns
+    emit = native.Kernels.emit       # (what the system calls: the columns written in place)
 
     def heavier(self, *args):
-        new = columns(self, *args)
+        new = emit(self, *args)
         new[pt.MOMENTUM] *= 1.0001
         return new
 
-    monkeypatch.setattr(native.Kernels, "particle_columns", heavier)
+    monkeypatch.setattr(native.Kernels, "emit", heavier)
     with pytest.raises(AssertionError):
         assert_same_flight(_stacked_flight(True), stacked_flights[1])
 
@@ -667,6 +667,40 @@ def test_particles_expire_reach_the_ground_and_stay_bounded(world, height_m, lif
     else:
         assert removed["capped"] == 0 and removed["expired"] == 0 and removed["ground"] > 0
     assert np.std(live[len(live) // 2:]) < 0.1 * np.mean(live[len(live) // 2:])   # steady
+
+
+def test_the_emission_in_place_stores_what_emit_and_append_store():
+    """Kernels.emit writes an emission's columns where they are stored (after
+    Particles.reserve has dropped the oldest to make room); particles.emit with the same
+    kernels makes them apart for Particles.append. Both make the same draws and calls on
+    other memory: the same drops, the same state bit for bit, the generator left alike."""
+    from bullet_swarm.physics.downwash import native
+    if native.compiled_kernels(Particles(1)) is None:
+        pytest.skip("no C compiler")
+    rng = np.random.default_rng(5)
+    k, per, cap = 12, 7, 400
+    old = rng.random((pt.N_FIELDS, cap - k * per + 25))         # 25 must go to make room
+    stores = [Particles(cap), Particles(cap)]
+    for parts in stores:
+        parts.append(old)
+    quats = rng.normal(size=(k, 4))
+    rot = quat_to_rotmat(quats / np.linalg.norm(quats, axis=1, keepdims=True))
+    drone = np.repeat(np.arange(k // 4), 4)
+    thrust = 0.07 * (1.0 + 0.1 * rng.random(k))
+    hubs = rng.random((k, 3)) + [0.0, 0.0, 0.5]
+    args = (hubs, rot, thrust, drone, np.repeat(thrust.reshape(-1, 4).sum(axis=1), 4), per,
+            rng.random(k * per), 17, pt.emission_constants(DownwashParams(),
+                                                           CrazyflieParams().prop_radius_m))
+    draws = [np.random.default_rng(9), np.random.default_rng(9)]
+    kernels = [native.compiled_kernels(parts) for parts in stores]
+    dropped = [stores[0].append(pt.emit(*args, draws[0], kernels[0]))]
+    first, gone = stores[1].reserve(k * per)
+    dropped.append(gone)
+    written = kernels[1].emit(first, *args, draws[1])
+    assert dropped == [25, 25] and stores[0].n == stores[1].n == cap
+    np.testing.assert_array_equal(stores[1].data[:, first:], written)
+    np.testing.assert_array_equal(stores[0].data[:, :cap], stores[1].data[:, :cap])
+    assert draws[0].random() == draws[1].random()
 
 
 # ----- reproducibility and settings -----

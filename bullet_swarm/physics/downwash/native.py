@@ -202,6 +202,7 @@ class Kernels:
                                   _address(self._counts))
         self._data = _address(parts.data)
         self._grid_n = -1
+        self._emission_size = 0
 
     def _grid(self, n_drones: int) -> tuple[int, int, int]:
         """(mask, bucket count address, grid arrays address) for n drones: 2n buckets or
@@ -260,6 +261,47 @@ class Kernels:
                                c.speed_factor, c.inv_2rhoA, c.decay, c.core_factor,
                                c.inv_rate_s, c.lifetime_s, _address(new), k * per)
         return new
+
+    def emit(self, first: int, rotor_hubs_m: np.ndarray, body_rot: np.ndarray,
+             rotor_thrust_N: np.ndarray, drone_index: np.ndarray, drone_thrust_N: np.ndarray,
+             per_rotor: int, birth_time_s: np.ndarray, birth_step: int,
+             c: pt.EmissionConstants, rng: np.random.Generator) -> np.ndarray:
+        """``particles.emit``, its k·per_rotor columns written straight into the state from
+        column ``first`` (stored already: ``Particles.reserve``) instead of made apart: the
+        same draws from ``rng``, the same attitude product (numpy's matmul) and the same
+        numbers, through buffers kept between calls (a fresh array of this size is new memory
+        each time, whose pages the kernel zeroes: ~1/3 of the emission's time at 1024
+        drones). Returns the columns written, (N_FIELDS, k·per_rotor), a view of the state."""
+        k, per = len(rotor_thrust_N), per_rotor
+        if first < 0 or first + k * per > self._parts.n:
+            raise ValueError("the columns to fill must be stored (Particles.reserve)")
+        u, body, inv_cos, world = self._emission_buffers(k, per)
+        rng.random(out=u)
+        self._lib.emit_disc(k, per, _address(u), c.prop_radius_m, c.sigma, c.neg_tail, c.two_pi,
+                            _address(body), _address(inv_cos))
+        np.matmul(body_rot, body.reshape(k, 3, 2 * per), out=world)
+        arrays = [np.ascontiguousarray(a, dtype=np.float64)
+                  for a in (rotor_hubs_m, rotor_thrust_N, drone_index, drone_thrust_N,
+                            birth_time_s)]
+        self._lib.emit_columns(k, per, _address(world), _address(inv_cos),
+                               *(_address(a) for a in arrays), float(birth_step),
+                               c.speed_factor, c.inv_2rhoA, c.decay, c.core_factor,
+                               c.inv_rate_s, c.lifetime_s, self._data + 8 * first,
+                               self._parts.capacity)
+        return self._parts.data[:, first:first + k * per]
+
+    def _emission_buffers(self, k: int, per: int) -> tuple[np.ndarray, ...]:
+        """The draws (4, k, per), offsets and directions (k, 3, 2, per), 1/cos θ (k, per) and
+        the world-frame product (k, 3, 2·per) of an emission: views of buffers grown to the
+        largest emission so far."""
+        size = k * per
+        if size > self._emission_size:
+            self._emission_flat = tuple(np.empty(rows * size) for rows in (4, 6, 1, 6))
+            self._emission_size = size
+        u, body, inv_cos, world = (flat[:rows * size] for flat, rows
+                                   in zip(self._emission_flat, (4, 6, 1, 6)))
+        return (u.reshape(4, k, per), body.reshape(k, 3, 2, per), inv_cos.reshape(k, per),
+                world.reshape(k, 3, 2 * per))
 
     def absorb(self, uid: np.ndarray, hit_m: np.ndarray, rays: Rays, drone_of: np.ndarray,
                ground_uid: int, centres_m: np.ndarray, vel_mps: np.ndarray,

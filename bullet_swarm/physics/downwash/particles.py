@@ -170,15 +170,33 @@ class Particles:
         if k > self.capacity:                               # the newest ones fit
             new = new[:, k - self.capacity:]
             k = self.capacity
+        dropped = self.make_room(k)
+        self.data[:, self.n: self.n + k] = new
+        self.n += k
+        return dropped
+
+    def make_room(self, k: int) -> int:
+        """Drop the oldest stored particles so that ``k`` more (at most the capacity) fit, as
+        :meth:`append` does before storing them; returns how many were dropped."""
         dropped = max(0, self.n + k - self.capacity)
         if dropped:
             birth = self.field(BIRTH_T)
             oldest = (np.argpartition(birth, dropped - 1)[:dropped] if dropped < self.n
                       else np.arange(self.n))
             self.remove(oldest)
-        self.data[:, self.n: self.n + k] = new
-        self.n += k
         return dropped
+
+    def reserve(self, k: int) -> tuple[int, int]:
+        """Store ``k`` (at most the capacity) new particles in place: :meth:`make_room`, then
+        columns [n, n + k) are counted as stored. Returns (their first column, how many were
+        dropped); the caller fills ``data[:, first:first + k]`` before anything reads them
+        (what :meth:`append` would have copied there)."""
+        if k > self.capacity:
+            raise ValueError(f"{k} new particles exceed the capacity {self.capacity}")
+        dropped = self.make_room(k)
+        first = self.n
+        self.n += k
+        return first, dropped
 
     def compact(self) -> tuple[int, int]:
         """Drop the particles dead at ``time_s``; return how many (expired, grounded) — the

@@ -307,6 +307,15 @@ class ParticleSystem:
         if len(drone) == 0:
             return
         rot_all = quat_to_rotmat(quats)
+        parts, kernels = self.particles, self._kernels
+        total = len(drone) * per_rotor
+        # compiled: the columns are written where they are stored (the oldest dropped first,
+        # as append does); else made, then appended
+        direct = kernels is not None and total <= parts.capacity
+        if direct:
+            first, dropped = parts.reserve(total)
+            self.removed["capped"] += dropped
+        column = first if direct else 0
         batches = []
         kinds = (range(len(self._kind_rotors)) if len(self._kind_rotors) > 1 else (None,))
         for kind in kinds:                   # one emission per airframe (just one: all drones)
@@ -322,13 +331,21 @@ class ParticleSystem:
             hubs = pos[drone_k] + (rot @ self._kind_rotors[k][rotor_k][:, :, None])[:, :, 0]
             # random emission times over the period: a continuous stream, not sheets
             birth = t_start + period_s * self.rng.random(len(drone_k) * per_rotor)
-            batches.append(emit(hubs, rot, thrust[drone_k, rotor_k], drone_k,
-                                thrust.sum(axis=1)[drone_k], per_rotor, birth, step_index,
-                                self._kind_emission[k], self.rng, self._kernels))
-        new = batches[0] if len(batches) == 1 else np.concatenate(batches, axis=1)
+            args = (hubs, rot, thrust[drone_k, rotor_k], drone_k, thrust.sum(axis=1)[drone_k],
+                    per_rotor, birth, step_index, self._kind_emission[k], self.rng)
+            if direct:
+                kernels.emit(column, *args)
+                column += len(drone_k) * per_rotor
+            else:
+                batches.append(emit(*args, kernels))
+        if direct:
+            new = parts.data[:, first:first + total]
+        else:
+            new = batches[0] if len(batches) == 1 else np.concatenate(batches, axis=1)
         if self._air is not None:
             to_air_frame(new, self._air.displacement_m(new[BIRTH_T]))
-        self.removed["capped"] += self.particles.append(new)
+        if not direct:
+            self.removed["capped"] += parts.append(new)
         self.emitted += new.shape[1]
 
     def _hit(self, pos: np.ndarray, twist: tuple[np.ndarray, np.ndarray], rays: cull.Rays):
