@@ -193,11 +193,13 @@ class Section:
                                 owner=type(self).__name__) from None
 
 
-def build(cls, table, file, prefix: str = "", extra: dict | None = None):
+def build(cls, table, file, prefix: str = "", extra: dict | None = None,
+          taken: tuple = ()):
     """Make dataclass ``cls`` from a TOML table: unknown keys, types and ranges are errors
     reported against ``file``, keys prefixed with ``prefix`` (e.g. ``"mpc."``). Fields that
     are configuration dataclasses themselves are built from their own sub-tables; ``extra``
-    gives values already built (e.g. the curve)."""
+    gives values already built (e.g. the curve), ``taken`` those of its keys that came out of
+    this same table (so the list of allowed keys names them)."""
     if not isinstance(table, dict):
         raise ScenarioError(file, prefix.rstrip(".") or "(file)", table, "must be a table")
     hints = typing.get_type_hints(cls)
@@ -207,7 +209,7 @@ def build(cls, table, file, prefix: str = "", extra: dict | None = None):
         if key not in fields or key in extra:
             raise ScenarioError(file, prefix + str(key), table[key],
                                 "unknown key; allowed keys: " + ", ".join(
-                                    k for k in fields if k not in extra or k == key))
+                                    k for k in fields if k not in extra or k in taken))
     kwargs = dict(extra)
     for name in fields:
         if name in table:

@@ -292,7 +292,8 @@ def from_dict(table: Mapping, file: str | Path = "<dict>") -> Scenario:
     curve = _build_curve(table.pop("curve", {}), file)
     faults = _build_faults(table.pop("faults", []), file)
     return build(Scenario, table, file, "", extra={"curve": curve, "faults": faults,
-                                                   "source": str(file)})
+                                                   "source": str(file)},
+                 taken=("curve", "faults"))
 
 
 def _build_faults(tables, file) -> tuple[FaultEvent, ...]:

@@ -66,6 +66,8 @@ BAD = [
      "curve.kind", "{'a': 1}", "must be one of"),
     ("hostile name", GOOD.replace('name = "tiny"', 'name = "../../x"'),
      "name", "'../../x'", "must be 1 to 64 letters"),
+    ("misspelt curve section", 'curv = 3\n' + GOOD, "curv", "3",
+     "allowed keys: name, description, duration_s, seed, model, physics_hz, curve, agents"),
     ("silent without comms", GOOD + "[[faults]]\ntime_s = 0.1\nagent = 0\nkind = 'silent'\n",
      "faults[0].kind", "'silent'", "needs comms.enabled = true"),
 ]
