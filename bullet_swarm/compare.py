@@ -42,6 +42,24 @@ COLUMNS = [
 ]
 
 
+#: (key of an entry of summary["faults"], column title, scale, format): the faults' table,
+#: each fault measured on the affected drone from its start (metrics.fault_metrics).
+FAULT_COLUMNS = [
+    ("min_horizontal_distance_m", "min horizontal distance to it (m)", 1.0, "{:.3f}"),
+    ("min_horizontal_distance_to", "closest drone", 1.0, "{:d}"),
+    ("vertical_overlap_time_s", "vertical-overlap time with it (s)", 1.0, "{:.2f}"),
+    ("downwash_impulse_Ns", "downwash impulse it received (mN·s)", 1e3, "{:.2f}"),
+    ("contacts", "contacts (ticks)", 1.0, "{:d}"),
+    ("crash_time_s", "crashed at (s)", 1.0, "{:.2f}"),
+]
+
+
+def fault_label(fault: dict) -> str:
+    """An entry of summary["faults"] in words: what, which drone, when."""
+    never = "" if fault.get("started", True) else " (never started: the run ended first)"
+    return f"{fault['kind']} of drone {fault['agent']} at {fault['time_s']:g} s{never}"
+
+
 def cell(summary: dict, key: str, scale: float, fmt: str) -> str:
     """One table cell from a run's summary ("-" where the run has no such metric)."""
     value = summary.get(key)
@@ -62,6 +80,13 @@ def write_tables(summaries: dict[str, dict], out_dir: Path, title: str) -> tuple
     lines = [f"# {title}", "", "| " + " | ".join(header) + " |",
              "|" + "---|" * len(header)]
     lines += ["| " + " | ".join(r) + " |" for r in rows]
+    if any(s.get("faults") for s in summaries.values()):
+        head = ["avoidance", "fault"] + [c[1] for c in FAULT_COLUMNS]
+        lines += ["", "Faults, each measured on the affected drone from its start:", "",
+                  "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+        lines += ["| " + " | ".join([method, fault_label(f)] + [
+            cell(f, k, sc, fm) for k, _, sc, fm in FAULT_COLUMNS]) + " |"
+            for method, s in summaries.items() for f in s.get("faults") or []]
     md.write_text("\n".join(lines) + "\n")
     csv_path = out_dir / "comparison.csv"
     with open(csv_path, "w", newline="") as fh:

@@ -115,9 +115,13 @@ def summary_table(summary: dict) -> str:
         ("min horizontal distance", _fmt(summary.get("min_horizontal_distance_m"), " m")),
         ("min 3D distance", _fmt(summary.get("min_distance_3d_m"), " m")),
         ("vertical-overlap time", _fmt(summary.get("vertical_overlap_time_s"), " s")),
-        ("time in another's wake band", _fmt(summary.get("wake_band_time_s"), " s")),
+        ("time in another's wake band" + (
+            f" ({_fmt(100 * summary['wake_band_force_fraction'])} % weight)"
+            if summary.get("wake_band_force_fraction") is not None else ""),
+         _fmt(summary.get("wake_band_time_s"), " s")),
         ("agents stalled > 10 s (longest)",
-         f"{_fmt(summary.get('stalled_agents'))} ({_fmt(summary.get('stall_time_max_s'), ' s')})"),
+         "- (the run is shorter than 10 s)" if summary.get("stalled_agents") is None else
+         f"{summary['stalled_agents']} ({_fmt(summary['stall_time_max_s'], ' s')})"),
         ("path error mean / p95 / max",
          " / ".join(_fmt(summary.get(k), " m") for k in
                     ("path_error_mean_m", "path_error_p95_m", "path_error_max_m"))),
@@ -136,7 +140,14 @@ def summary_table(summary: dict) -> str:
                                                   " m")),
         ]
     w = max(len(r[0]) for r in rows)
-    return "\n".join(f"  {k:<{w}}  {v}" for k, v in rows)
+    lines = [f"  {k:<{w}}  {v}" for k, v in rows]
+    from bullet_swarm.compare import FAULT_COLUMNS, cell, fault_label
+    for fault in summary.get("faults") or []:  # each on its own two lines, after the table
+        lines.append(f"  fault: {fault_label(fault)}")
+        if fault.get("started", True):
+            lines.append("    " + ", ".join(f"{title} {cell(fault, key, scale, fmt)}"
+                                           for key, title, scale, fmt in FAULT_COLUMNS))
+    return "\n".join(lines)
 
 
 def one_line_warnings() -> None:

@@ -40,3 +40,33 @@ def test_compare_writes_table_equal_to_each_run_summary(tmp_path):
     assert float(by["orca2d"]["vertical_overlap_time_s"]) == 0
     for name in ("compare_min_horizontal_distance.png", "compare_curve_distance.png"):
         assert (out / name).stat().st_size > 1000
+
+
+def test_faults_are_tabled_per_method_and_in_the_console_summary(tmp_path):
+    """Hand-built summaries with faults (as metrics.fault_metrics writes them): comparison.md
+    gets one faults row per method and fault, whose cells are those summaries' numbers, and
+    the console summary names each fault; a fault the run ended before says so and has no
+    numbers."""
+    from bullet_swarm.compare import write_tables
+    from bullet_swarm.run import summary_table
+    started = {"agent": 5, "kind": "noncooperative", "time_s": 10.0, "started": True,
+               "min_horizontal_distance_m": 0.4062, "min_horizontal_distance_to": 3,
+               "vertical_overlap_time_s": 0.25, "downwash_impulse_Ns": 0.00123, "contacts": 2,
+               "crash_time_s": None}
+    never = {**started, "agent": 2, "kind": "rotor_loss", "time_s": 30.0, "started": False,
+             "min_horizontal_distance_m": None, "min_horizontal_distance_to": None}
+    summaries = {"orca2d": {"faults": [started, never]}, "wake": {"faults": [started]}}
+    md, _ = write_tables(summaries, tmp_path, "t")
+    rows = [line for line in md.read_text().splitlines() if "of drone" in line]
+    assert len(rows) == 3
+    cells = [c.strip() for c in rows[0].strip("|").split("|")]
+    assert cells[:2] == ["orca2d", "noncooperative of drone 5 at 10 s"]
+    assert cells[2:] == ["0.406", "3", "0.25", "1.23", "2", "-"]
+    assert "never started" in rows[1] and rows[2].startswith("| wake |")
+    text = summary_table({"faults": [started, never]})
+    assert "fault: noncooperative of drone 5 at 10 s" in text
+    assert "min horizontal distance to it (m) 0.406" in text
+    assert "rotor_loss of drone 2 at 30 s (never started" in text
+    # no faults, no faults table
+    md, _ = write_tables({"orca2d": {"min_horizontal_distance_m": 0.3}}, tmp_path, "t")
+    assert "Faults" not in md.read_text()

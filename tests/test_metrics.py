@@ -427,7 +427,7 @@ def test_stalls_leave_out_crashed_drones_and_short_runs():
     assert metrics.stalls(pos, DT, V_R)["stalled_agents"] == 1
     assert metrics.stalls(pos, DT, V_R, flying)["stalled_agents"] == 0
     short = _line([0.0], 9.0)                   # no whole window: nothing can be said
-    assert metrics.stalls(short, DT, V_R) == {"stalled_agents": 0, "stall_time_max_s": 0.0}
+    assert metrics.stalls(short, DT, V_R) == {"stalled_agents": None, "stall_time_max_s": None}
     s = metrics.summarise(make_log(pos), R_FP, DT, reference_speed_mps=V_R)
     assert s["stalled_agents"] == 1 and s["stall_time_max_s"] == pytest.approx(
         10.0 + (len(pos) - 201) * DT)

@@ -103,7 +103,7 @@ def test_against_a_brute_force_computation_with_mixed_airframes():
     assert np.array_equal(got, want), np.argwhere(got != want)[:5]
     # ...and a planted error is caught: a 5 % narrower cone changes some answers
     narrow = WakeRegions(reg.kinds, reg.tip_m, reg.rotor_height_m, reg.band_m,
-                         0.95 * reg.scatter_tan)
+                         0.95 * reg.scatter_tan, ETA)
     assert not np.array_equal(narrow.inside(pos[:, i], pos[:, j], i, j), want)
 
 
@@ -137,4 +137,5 @@ def test_summary_has_the_metric_and_one_drone_has_none():
     s = metrics.summarise(log, CF.footprint_radius_m, DT, wake_regions=regions([CF, CF]))
     assert s["wake_band_time_s"] == pytest.approx(2.0)
     one = wake_band_metrics(pos[:, :1], regions([CF]), DT, dense=True)
-    assert one == {"wake_band_time_s": 0.0, "wake_band_pair_time_s": 0.0}
+    assert one == {"wake_band_time_s": 0.0, "wake_band_pair_time_s": 0.0,
+                   "wake_band_force_fraction": ETA}

@@ -287,7 +287,7 @@ def fault_metrics(log: dict, faults, footprint_radius_m, dt_s: float,
     other drone (and which, when), the vertical-overlap time of pairs involving a, the
     downwash impulse a received (downward, N·s; with the particles), the body contacts
     involving a ((tick, pair) samples; quadrotor model), the minimum 3D distance, and when
-    a crashed (None if it did not). Crashed drones leave the distances and the overlap from
+    a crashed (None if it did not); ``started`` False for a fault the run ended before. Crashed drones leave the distances and the overlap from
     their crash on, as in :func:`summarise`."""
     t, pos = log["t_s"], log["positions_m"]
     n = pos.shape[1]
@@ -299,6 +299,7 @@ def fault_metrics(log: dict, faults, footprint_radius_m, dt_s: float,
         after = t >= fault.time_s - 0.5 * dt_s
         others = np.arange(n) != a
         row = {"agent": a, "kind": fault.kind, "time_s": fault.time_s,
+               "started": bool(after.any()),  # False: the run ended before it
                "min_horizontal_distance_m": None, "min_horizontal_distance_to": None,
                "min_horizontal_distance_at_s": None, "min_distance_3d_m": None,
                "vertical_overlap_time_s": 0.0, "downwash_impulse_Ns": None,
@@ -342,13 +343,14 @@ def stalls(positions_m: np.ndarray, dt_s: float, speed_mps: float,
     than STALL_FRACTION × ``speed_mps`` × STALL_WINDOW_S of headway in some window; and
     ``stall_time_max_s``, the longest stall: the longest stretch of time covered by one
     agent's consecutive stalled windows (0 if none; a pause of P s at the field's speed
-    gives P + 5 s, the windows reaching into the flight on each side). Positions
+    gives P + 5 s, the windows reaching into the flight on each side). Both None for a run
+    shorter than one window. Positions
     (T, n, 3) m; ``flying`` (T, n): only windows whose two ends are flying count (a crashed
     drone is not stalled)."""
     ticks, n = positions_m.shape[:2]
     w = int(round(STALL_WINDOW_S / dt_s))
-    if ticks <= w or n == 0:
-        return {"stalled_agents": 0, "stall_time_max_s": 0.0}
+    if ticks <= w or n == 0:  # no whole window: nothing can be said
+        return {"stalled_agents": None, "stall_time_max_s": None}
     moved = np.linalg.norm(positions_m[w:] - positions_m[:-w], axis=-1)
     stalled = moved < STALL_FRACTION * speed_mps * STALL_WINDOW_S  # (T - w, n): at its end
     if flying is not None:

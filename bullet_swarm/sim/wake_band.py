@@ -32,13 +32,15 @@ class WakeRegions:
     """The wake regions of a fleet of n drones of K airframe kinds: ``kinds`` (n,) each
     drone's kind; per kind its rotor-tip radius ``tip_m`` (K,) (the footprint), rotor-plane
     height above the centre of mass ``rotor_height_m`` (K,); ``band_m`` (K, K) H of kind u's
-    jet on kind l (m, [u, l]); ``scatter_tan`` the tangent of the wake's edge angle."""
+    jet on kind l (m, [u, l]); ``scatter_tan`` the tangent of the wake's edge angle;
+    ``force_fraction`` the threshold η the bands were computed for."""
 
     kinds: np.ndarray
     tip_m: np.ndarray
     rotor_height_m: np.ndarray
     band_m: np.ndarray
     scatter_tan: float
+    force_fraction: float
 
     @classmethod
     def of(cls, airframes, downwash, force_fraction: float) -> WakeRegions:
@@ -51,7 +53,7 @@ class WakeRegions:
                           for l in figs] for u in figs])
         return cls(kinds, np.array([f.tip_radius_m for f in figs]),
                    np.array([f.rotor_height_m for f in figs]), band,
-                   float(downwash.scatter_tan))
+                   float(downwash.scatter_tan), float(force_fraction))
 
     @property
     def reach_m(self) -> float:
@@ -83,14 +85,17 @@ class WakeRegions:
 def wake_band_metrics(positions_m: np.ndarray, regions: WakeRegions, dt_s: float,
                       dense: bool) -> dict:
     """``wake_band_time_s``: the time during which some drone's centre was inside another's
-    wake region (ticks × dt); ``wake_band_pair_time_s``: summed over the pairs. Positions
+    wake region (ticks × dt); ``wake_band_pair_time_s``: summed over the pairs;
+    ``wake_band_force_fraction``: the regions' threshold η. Positions
     (T, n, 3) m (a drone moved out of the scene is never inside). ``dense``: every pair at
     every tick at once, or tick by tick from the pairs within :attr:`WakeRegions.reach_m`
     (k-d tree; for large swarms): the same numbers either way (tested); the caller chooses by
     size (bullet_swarm/sim/metrics.py, DENSE_PAIR_LIMIT)."""
     ticks, n = positions_m.shape[:2]
+    eta = regions.force_fraction
     if n < 2 or ticks == 0:
-        return {"wake_band_time_s": 0.0, "wake_band_pair_time_s": 0.0}
+        return {"wake_band_time_s": 0.0, "wake_band_pair_time_s": 0.0,
+                "wake_band_force_fraction": eta}
     if dense:
         i, j = np.triu_indices(n, 1)
         any_ticks = pair_ticks = 0
@@ -111,4 +116,4 @@ def wake_band_metrics(positions_m: np.ndarray, regions: WakeRegions, dt_s: float
                 pair_ticks += k
                 any_ticks += k > 0
     return {"wake_band_time_s": float(any_ticks * dt_s),
-            "wake_band_pair_time_s": float(pair_ticks * dt_s)}
+            "wake_band_pair_time_s": float(pair_ticks * dt_s), "wake_band_force_fraction": eta}
