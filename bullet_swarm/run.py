@@ -49,8 +49,9 @@ def parse_args(argv=None) -> argparse.Namespace:
     ap.add_argument("--seed", type=int)
     ap.add_argument("--solver", choices=registry.SOLVERS.names())
     ap.add_argument("--model", choices=registry.MODELS.names())
-    ap.add_argument("--out", type=Path, help="run folder (default: videos/<scenario>-seed<seed>-"
-                    "<time>); an existing non-empty folder is never overwritten: a suffix is added")
+    ap.add_argument("--out", type=Path, help="run folder (default: videos/<scenario>-<avoidance>-"
+                    "seed<seed>-<date>-<time>); an existing non-empty folder is never "
+                    "overwritten: a suffix is added")
     ap.add_argument("--no-video", action="store_true", help="do not render a video")
     ap.add_argument("--no-downwash", action="store_true",
                     help="no air particles (quadrotor model), for comparisons")
