@@ -698,7 +698,7 @@ def test_the_emission_in_place_stores_what_emit_and_append_store():
     dropped.append(gone)
     written = kernels[1].emit(first, *args, draws[1])
     assert dropped == [25, 25] and stores[0].n == stores[1].n == cap
-    np.testing.assert_array_equal(stores[1].data[:, first:], written)
+    np.testing.assert_array_equal(stores[1].data[:, first:cap], written)
     np.testing.assert_array_equal(stores[0].data[:, :cap], stores[1].data[:, :cap])
     assert draws[0].random() == draws[1].random()
 

@@ -162,7 +162,7 @@ static int64_t grid_query(Grid *g, const double *lo, const double *hi)
     return m;
 }
 
-static void grid_pairs(int64_t k, int64_t block, Grid *grid, double **w,
+static void grid_pairs(int64_t k, int64_t row, Grid *grid, double **w,
                        int64_t *restrict perm, const int64_t *restrict key,
                        int64_t *restrict count, uint64_t group_mask);
 static int64_t finish_block(double *restrict data, int64_t stride, const int64_t *restrict due,
@@ -237,24 +237,24 @@ WIDEST static void boxes(int64_t k, const double *restrict ox, const double *res
 #define ALL_PAIRS_MAX 32
 
 /* One block of k particles due (storage indices due[0, k), ascending), with work rows of
-   stride `block`; appends its rays to out_i / out_f (rows of stride `out_stride`) from m on
+   stride `row` (>= k); appends its rays to out_i / out_f (rows of stride `out_stride`) from m on
    and returns the new count. */
 static int64_t cull_block(double *restrict data, int64_t stride, const int64_t *restrict due,
                           int64_t k, Grid *grid, uint64_t group_mask, double t0, double t1,
                           double v,
                           double margin, double radius, double lookahead,
-                          double *restrict work, int64_t block, int64_t *restrict perm,
+                          double *restrict work, int64_t row, int64_t *restrict perm,
                           int64_t *restrict key, int64_t *restrict count,
                           int64_t *restrict out_i, double *restrict out_f,
                           int64_t out_stride, int64_t m)
 {
     for (unsigned f = 0; f < sizeof GATHERED / sizeof GATHERED[0]; f++) {
         const double *restrict src = data + GATHERED[f] * stride;
-        double *restrict dst = work + GATHERED[f] * block;
+        double *restrict dst = work + GATHERED[f] * row;
         for (int64_t a = 0; a < k; a++) dst[a] = src[due[a]];
     }
     double *w[WORK_ROWS];
-    for (int f = 0; f < WORK_ROWS; f++) w[f] = work + f * block;
+    for (int f = 0; f < WORK_ROWS; f++) w[f] = work + f * row;
     int all_pairs = grid->n <= ALL_PAIRS_MAX;
     figures(k, t0, t1, v, margin, radius, lookahead, w[U0], w[CORE], w[BIRTH_T], w[DEATH_T],
             w[S0], w[S1], w[LEN], w[LA2], w[U1], w[WIDEN]);
@@ -268,7 +268,7 @@ static int64_t cull_block(double *restrict data, int64_t stride, const int64_t *
               w[DY], w[DZ], w[EMITTER], w[S0], w[S1], w[LEN], w[LA2], w[H2], w[W2], w[G2],
               w[K1]);
     } else {
-        grid_pairs(k, block, grid, w, perm, key, count, group_mask);
+        grid_pairs(k, row, grid, w, perm, key, count, group_mask);
     }
     return finish_block(data, stride, due, k, w, t0, t1, v, margin, radius, lookahead, out_i,
                         out_f, out_stride, m);
@@ -281,7 +281,7 @@ static int64_t cull_block(double *restrict data, int64_t stride, const int64_t *
 
 /* The pairs of a block through the grid: the particles sorted by bucket, each bucket's
    against the drones in the box of its particles' boxes; the minima back in block order. */
-static void grid_pairs(int64_t k, int64_t block, Grid *grid, double **w,
+static void grid_pairs(int64_t k, int64_t row, Grid *grid, double **w,
                        int64_t *restrict perm, const int64_t *restrict key,
                        int64_t *restrict count, uint64_t group_mask)
 {
@@ -317,7 +317,7 @@ static void grid_pairs(int64_t k, int64_t block, Grid *grid, double **w,
         }
         /* the group in the Z rows from 0, padded (within the rows' length) */
         int64_t padded = (size + PAD_LANES - 1) / PAD_LANES * PAD_LANES;
-        padded = padded <= block ? padded : size;
+        padded = padded <= row ? padded : size;
         for (unsigned f = 0; f < sizeof SORTED_FROM / sizeof SORTED_FROM[0]; f++) {
             const double *restrict src = w[SORTED_FROM[f]];
             double *restrict dst = w[SORTED_TO[f]];
@@ -401,13 +401,14 @@ static int64_t finish_block(double *restrict data, int64_t stride, const int64_t
 /* cull.window: the particles due (CHECK_T <= t1) in blocks of `block`, the drones in a grid
    (cells of side `cell`, `mask` + 1 buckets), a block's particles in `group_mask` + 1 groups
    by cell; out_i: rows, emitter (2 rows of stride); out_f: s_start, s_end, start (3), end
-   (3). Scratch: due, perm, key (block), count (group_mask + 2), work (WORK_ROWS × block), and
+   (3). Scratch: due, perm, key (block), count (group_mask + 2), work (WORK_ROWS rows of
+   stride `row` >= block), and
    the grid's start (mask + 2), order, stamp and cand (n_drones). */
 int64_t cull_window(double *restrict data, int64_t stride, int64_t n,
                     const double *restrict centres, int64_t centre_stride, int64_t n_drones,
                     double t0, double t1, double v, double margin, double radius,
                     double lookahead, double cell, int64_t mask, int64_t group_mask,
-                    int64_t block,
+                    int64_t block, int64_t row,
                     int64_t *restrict due, int64_t *restrict perm, int64_t *restrict key,
                     int64_t *restrict count, double *restrict work, int64_t *restrict grid_i,
                     int64_t *restrict out_i, double *restrict out_f)
@@ -423,7 +424,7 @@ int64_t cull_window(double *restrict data, int64_t stride, int64_t n,
         if (k == block) {
             if (!built) { grid_build(&grid); built = 1; }
             m = cull_block(data, stride, due, k, &grid, (uint64_t)group_mask, t0, t1, v,
-                           margin, radius, lookahead, work, block, perm, key, count, out_i,
+                           margin, radius, lookahead, work, row, perm, key, count, out_i,
                            out_f, stride, m);
             k = 0;
         }
@@ -431,7 +432,7 @@ int64_t cull_window(double *restrict data, int64_t stride, int64_t n,
     if (k > 0) {
         if (!built) grid_build(&grid);
         m = cull_block(data, stride, due, k, &grid, (uint64_t)group_mask, t0, t1, v, margin,
-                       radius, lookahead, work, block, perm, key, count, out_i, out_f, stride,
+                       radius, lookahead, work, row, perm, key, count, out_i, out_f, stride,
                        m);
     }
     return m;

@@ -81,6 +81,11 @@ _WORK_ROWS = pt.DEATH_T + 1 + len(_SCRATCH)
 _BLOCK = 1024
 #: Side (m) of the horizontal cells of the cull's grid of drones.
 CELL_M = 1.0
+#: Doubles added to a row of the cull's work array so that its rows do not all start at the
+#: same address modulo 4 kB: a loop reading or writing more rows than the L1 cache has ways
+#: (8) at one offset in each would map them all to one set and miss on every access (the
+#: drone pairs read 11 rows and write 4). 8 doubles: consecutive rows one 64-byte line apart.
+ROW_PAD = 8
 
 #: What kernels.c takes from particles.py, the layout's one definition: the field rows, their
 #: count and the fates.
@@ -116,7 +121,7 @@ def _build() -> ctypes.CDLL:
                                             libraries=("m",), rebuild=True)))
     i64, f64, ptr = ctypes.c_int64, ctypes.c_double, ctypes.c_void_p
     lib.cull_window.argtypes = [ptr, i64, i64, ptr, i64, i64, f64, f64, f64, f64, f64, f64, f64,
-                                i64, i64, i64, ptr, ptr, ptr, ptr, ptr, ptr, ptr, ptr]
+                                i64, i64, i64, i64, ptr, ptr, ptr, ptr, ptr, ptr, ptr, ptr]
     lib.cull_window.restype = i64
     lib.emit_disc.argtypes = [i64, i64, ptr, f64, f64, f64, f64, ptr, ptr]
     lib.emit_disc.restype = None
@@ -188,10 +193,11 @@ class Kernels:
         while self._groups < block // 2:
             self._groups *= 2
         self._count = np.empty(self._groups + 1, dtype=np.int64)
-        self._work = np.empty((_WORK_ROWS, block))
+        self._work = np.empty((_WORK_ROWS, block + ROW_PAD))
+        self._stride = parts.data.shape[1]       # doubles per row (pt.row_length: > capacity)
         # the rays: at most every particle stored (pages are only touched as rays are written)
-        self._out_i = np.empty((2, cap), dtype=np.int64)
-        self._out_f = np.empty((8, cap))
+        self._out_i = np.empty((2, self._stride), dtype=np.int64)
+        self._out_f = np.empty((8, self._stride))
         self._src = np.empty(cap, dtype=np.int64)
         self._dead = np.empty(cap, dtype=np.int64)
         self._counts = np.zeros(3, dtype=np.int64)
@@ -226,11 +232,11 @@ class Kernels:
         mask, grid = self._grid(n_drones)
         due, perm, key, count, work, out_i, out_f = self._pointers
         rays = self._lib.cull_window(
-            self._data, parts.capacity, parts.n, _address(centres_m), centres_m.strides[0] // 8,
+            self._data, self._stride, parts.n, _address(centres_m), centres_m.strides[0] // 8,
             n_drones, t_start_s, t_end_s, drone_speed_mps,
             radius_m + drone_speed_mps * (t_end_s - t_start_s), radius_m, lookahead_m, CELL_M,
-            mask, self._groups - 1, self._block, due, perm, key, count, work, grid, out_i,
-            out_f)
+            mask, self._groups - 1, self._block, self._work.shape[1], due, perm, key, count,
+            work, grid, out_i, out_f)
         if rays == 0:
             return None
         rows, emitter = self._out_i[:, :rays].copy()
@@ -287,7 +293,7 @@ class Kernels:
                                *(_address(a) for a in arrays), float(birth_step),
                                c.speed_factor, c.inv_2rhoA, c.decay, c.core_factor,
                                c.inv_rate_s, c.lifetime_s, self._data + 8 * first,
-                               self._parts.capacity)
+                               self._stride)
         return self._parts.data[:, first:first + k * per]
 
     def _emission_buffers(self, k: int, per: int) -> tuple[np.ndarray, ...]:
@@ -322,7 +328,7 @@ class Kernels:
                                                               rays.s_end_m))
         self._lib.absorb(k, _address(uid), _address(hit_rows), _address(rows), _address(end),
                          _address(s_end), _address(drone_of),
-                         len(drone_of), ground_uid, self._data, self._parts.capacity, n,
+                         len(drone_of), ground_uid, self._data, self._stride, n,
                          *(_address(a) for a in state), _address(impulse), _address(moment),
                          _address(count), _address(tally))
         return impulse, moment, count, tally
@@ -332,7 +338,7 @@ class Kernels:
         parts = self._parts
         dead, src, counts = self._compact_pointers
         self._counts[:] = 0
-        parts.n = self._lib.compact(self._data, parts.capacity, parts.n, parts.time_s, dead, src,
+        parts.n = self._lib.compact(self._data, self._stride, parts.n, parts.time_s, dead, src,
                                     counts)
         return int(self._counts[0]), int(self._counts[1])
 

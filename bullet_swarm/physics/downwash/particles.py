@@ -31,7 +31,7 @@ particle emitted "in the future" (birth time after the current step) waits on it
 age is clipped at zero.
 
 Layout: one (fields, capacity) float array, a contiguous row per field, stored particles in
-columns [0, n). A particle is *live* while the clock is before its death time; an absorbed one
+columns [0, n) (each row a little longer than the capacity: :func:`row_length`). A particle is *live* while the clock is before its death time; an absorbed one
 gets a death time of −inf at once. Dead particles are dropped in batches (:meth:`compact`):
 removal fills the holes with the last columns (order is not kept), so it costs O(dead).
 """
@@ -69,6 +69,19 @@ BIRTH_STEP = 20                 # physics step of emission
 N_FIELDS = 21
 
 EXPIRES, GROUNDS, ABSORBED = 0.0, 1.0, 2.0
+
+#: Doubles in the 4 kB pages of the state's rows, and the 64-byte line each row is offset by.
+_PAGE, _LINE = 512, 8
+
+
+def row_length(capacity: int) -> int:
+    """Doubles per row of the state array for ``capacity`` particles: the capacity rounded up
+    to whole 4 kB pages, plus one 64-byte line, so that the rows do not all start at the same
+    address modulo 4 kB. The compiled loops read and write up to 21 rows at one column; at a
+    common offset they would all map to one set of the L1 cache (8 ways) and miss at every
+    access (emission was ~3x slower so)."""
+    return -(-max(capacity, 1) // _PAGE) * _PAGE + _LINE
+
 
 #: Body-frame z of a disc offset (0) and of an un-normalised direction (−1), for emit().
 _DISC_AND_AXIS_Z = np.array([[0.0], [-1.0]])
@@ -108,7 +121,7 @@ class Particles:
     def __init__(self, capacity: int) -> None:
         self.capacity = int(capacity)
         self.n = 0
-        self.data = np.zeros((N_FIELDS, self.capacity))
+        self.data = np.zeros((N_FIELDS, row_length(self.capacity)))
         self.time_s = 0.0
         #: In moving air: D(time_s) (3,), the air's displacement since t = 0, and W (3,), its
         #: velocity then (see :func:`to_air_frame`); None in still air.
