@@ -17,6 +17,27 @@ from bullet_swarm.sim import wake_band
 CONVERGED_M = 0.02
 CONVERGENCE_CAP_S = 15.0
 
+#: Every key :func:`summarise` can return whose value is a number (None where a run has no such
+#: figure), in the order it returns them: the metrics a sweep may plot
+#: (bullet_swarm/sweep/spec.py checks a spec's ``[plots] metrics`` against it). The list values
+#: (``*_per_drone_*``, ``min_horizontal_distance_pair``, ``crashed``) are not in it.
+#: tests/test_sweep.py runs summarise on hand-built logs (with and without downwash, crashes,
+#: wake regions, a reference speed) and checks that it returns exactly these numbers.
+SUMMARY_METRICS = (
+    "duration_s", "ticks", "agents",
+    "min_distance_3d_m", "min_horizontal_distance_m", "min_horizontal_distance_at_s",
+    "overlap_threshold_m", "vertical_overlap_time_s", "vertical_overlap_pair_time_s",
+    "max_vertical_gap_in_overlap_m",
+    "wake_band_time_s", "wake_band_pair_time_s", "wake_band_force_fraction",
+    "stalled_agents", "stall_time_max_s",
+    "path_error_mean_m", "path_error_p95_m", "path_error_max_m",
+    "free_fraction", "path_error_free_p95_m",
+    "downwash_impulse_total_Ns", "downwash_hit_time_s", "downwash_hits",
+    "downwash_altitude_loss_max_m",
+    "mpc_time_median_s", "mpc_time_p99_s", "mpc_time_max_s",
+    "slack_activations", "solver_failures",
+)
+
 
 def pair_distances(positions_m: np.ndarray):
     """Horizontal and 3D distances of every pair at every time.
