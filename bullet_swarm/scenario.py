@@ -12,6 +12,7 @@ whose errors say where the change came from (the API or the command line).
 from __future__ import annotations
 
 import dataclasses
+import difflib
 import re
 import tomllib
 from pathlib import Path
@@ -354,10 +355,13 @@ def load(name_or_path: str | Path) -> Scenario:
     """Read and validate a scenario file; raises :class:`ScenarioError` on any problem."""
     path = resolve_path(name_or_path)
     if not path.is_file():
+        names = resources.scenario_names()
+        near = difflib.get_close_matches(str(name_or_path), names, n=1)
         raise ScenarioError(path, "(file)", str(name_or_path),
-                            "no such scenario file; scenarios in "
-                            f"{resources.scenario_dir()}: "
-                            f"{', '.join(resources.scenario_names()) or 'none'}")
+                            "no such scenario file"
+                            + (f" (did you mean {near[0]}?)" if near else "")
+                            + f"; scenarios in {resources.scenario_dir()}: "
+                            f"{', '.join(names) or 'none'}")
     try:
         data = path.read_bytes()
     except OSError as exc:

@@ -123,7 +123,11 @@ def test_missing_file_lists_available_scenarios(tmp_path):
     r = run_cli("no_such_scenario")
     assert r.returncode == 2
     assert "no_such_scenario" in r.stderr and "paper_motion_8" in r.stderr
-    assert "Traceback" not in r.stderr
+    assert "Traceback" not in r.stderr and "did you mean" not in r.stderr
+    # a near miss is named
+    r = run_cli("paper_motoin_8")
+    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1, r.stderr
+    assert "(did you mean paper_motion_8?)" in r.stderr
 
 
 def test_bad_override_is_reported_like_a_bad_file(tmp_path):
