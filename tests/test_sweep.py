@@ -24,6 +24,7 @@ import pytest
 import bullet_swarm as bs
 from bullet_swarm import sweep
 from bullet_swarm.scenario import from_dict
+from bullet_swarm.sweep import spec as spec_mod
 from bullet_swarm.sweep import stats, store, table
 
 PYTHON = sys.executable
@@ -108,6 +109,12 @@ def test_a_2x2x3_sweep_gives_12_rows_equal_to_the_same_runs_made_one_by_one(tmp_
     assert [p.name for p in result.plots] == [
         "min_horizontal_distance_m_vs_mpc.N.png", "vertical_overlap_time_s_vs_mpc.N.png",
         "path_error_mean_m_vs_mpc.N.png"]
+    # every plain number of a run's summary may be plotted (summarise's metrics and the
+    # loop's: bullet_swarm/sweep/spec.py RUN_NUMBERS); the sweep's timings too
+    numbers = {c for c in table.metric_columns(t, ["mpc.N", "agents.count"]) if "." not in c}
+    assert numbers <= set(spec_mod.plot_metric_names()), numbers - set(
+        spec_mod.plot_metric_names())
+    assert {"contacts", "wall_time_s", "video_frames"} <= numbers
 
     # the same spec again: every run is found finished, nothing runs, the table is the same
     again = sweep.run(spec, tmp_path / "out", workers=2, progress=False)
@@ -282,6 +289,9 @@ BAD_SPECS = [
     ('scenarios = ["nowhere.toml"]\n', "scenarios", "no such scenario file"),
     ('scenarios = ["tiny.toml"]\n[set]\nseed = 4\n', "set.seed", "spec's 'seeds'"),
     ('scenarios = ["tiny.toml"]\n[plots]\nx = "mpc.N"\n', "plots.x", "swept key"),
+    ('scenarios = ["tiny.toml"]\n[grid]\n"mpc.N" = [8, 10]\n[plots]\n'
+     'metrics = ["vertical_overlap_time_s", "downwash_impulse_Ns"]\n', "plots.metrics",
+     "did you mean 'downwash_impulse_total_Ns'?); allowed: duration_s, "),
     ('scenarios = ["tiny.toml"]\n[[cases]]\n"mpc.N" = 10\n[[cases]]\n"mpc.N" = 10\n',
      "grid/cases", "same scenario"),
     ('scenarios = ["tiny.toml"\n', "(syntax)", "valid TOML"),
@@ -300,6 +310,70 @@ def test_a_bad_spec_is_one_line_naming_the_file_and_the_key_and_exit_2(tmp_path,
     assert err.count("\n") == 1 and err.startswith("error: "), err
     assert str(spec) in err and f"{key} = " in err and rule in err, err
     assert not (tmp_path / "out").exists()  # nothing ran, nothing was left behind
+
+
+def test_a_misspelt_plot_metric_fails_the_dry_run_too(tmp_path, base_file, capsys):
+    from bullet_swarm.sweep.__main__ import main
+
+    spec = write_spec(tmp_path, 'scenarios = ["tiny.toml"]\n[plots]\n'
+                      'metrics = ["min_horizontal_distance_m", "contact"]\n', "bad.toml")
+    assert main([str(spec), "--out", str(tmp_path / "out"), "--dry-run"]) == 2
+    out, err = capsys.readouterr()
+    assert out == "" and err.count("\n") == 1, err
+    assert "plots.metrics = 'contact': not a metric" in err and "'contacts'" in err, err
+
+
+def test_the_plot_metrics_allowed_are_exactly_the_numbers_summarise_returns(base_file):
+    """summarise on hand-built logs, with and without downwash, crashes (exclude_crashed, as
+    for a scenario with faults), wake regions and a reference speed: every key it returns
+    with a number is in metrics.SUMMARY_METRICS, and every one of those is returned by some
+    variant; the other keys hold lists."""
+    import itertools
+
+    import numpy as np
+
+    from bullet_swarm.sim import metrics
+    from bullet_swarm.sim.wake_band import WakeRegions
+
+    ticks, n, dt = 300, 3, 0.05  # 15 s: longer than one stall window
+    rng = np.random.default_rng(0)
+    t = np.arange(ticks) * dt
+
+    def log(downwash: bool, crash: bool) -> dict:
+        pos = np.zeros((ticks, n, 3))
+        pos[..., 0] = np.arange(n) * 0.1 + 0.01 * t[:, None]
+        pos[..., 2] = 1.0
+        if crash:
+            pos[ticks // 2:, 0, 2] = 0.0
+        out = {"t_s": t, "positions_m": pos, "curve_point_m": pos.copy(),
+               "curve_distance_m": rng.uniform(0.0, 0.05, (ticks, n)),
+               "mpc_time_s": rng.uniform(1e-3, 2e-3, ticks),
+               "slack_mps": np.zeros((ticks, n)), "solver_ok": np.ones((ticks, n), bool)}
+        if downwash:
+            out["downwash_impulse_Ns"] = -rng.uniform(0.0, 1e-4, (ticks, n, 3))
+            out["downwash_hits"] = rng.integers(0, 2, (ticks, n))
+        return out
+
+    sc = bs.load(str(base_file)).with_overrides({"agents.count": n})
+    regions = WakeRegions.of(sc.airframes(), sc.downwash, sc.avoidance.wake_force_fraction)
+    numbers, lists = set(), set()
+    for downwash, crash, wake, ref in itertools.product((False, True), repeat=4):
+        summary = metrics.summarise(log(downwash, crash), 0.1, dt, exclude_crashed=crash,
+                                    wake_regions=regions if wake else None,
+                                    reference_speed_mps=0.1 if ref else None)
+        for key, value in summary.items():
+            if isinstance(value, list):
+                lists.add(key)
+            else:
+                assert value is None or (isinstance(value, (int, float)) and
+                                         not isinstance(value, bool)), (key, value)
+                numbers.add(key)
+    assert "downwash_impulse_total_Ns" in numbers and "crashed" in lists  # the variants ran
+    assert numbers == set(metrics.SUMMARY_METRICS)
+    assert len(metrics.SUMMARY_METRICS) == len(numbers) and not numbers & lists
+    allowed = spec_mod.plot_metric_names()
+    assert set(spec_mod.DEFAULT_PLOT_METRICS) <= set(allowed)
+    assert not set(spec_mod.RUN_NUMBERS) & numbers and not lists & set(allowed)
 
 
 def test_the_command_line_exits_2_on_a_bad_spec(tmp_path, base_file):

@@ -30,12 +30,15 @@ overrides every run gets, the seeds and a few output choices::
 Keys may also be written as TOML tables (``[grid.avoidance] method = [...]``). A problem is one
 :class:`~bullet_swarm.config.ScenarioError` naming the spec file and the key; the overrides
 themselves are checked run by run when the sweep is planned (:mod:`.plan`), exactly as a
-scenario override is. This module imports nothing heavy.
+scenario override is. ``[plots] metrics`` must be numbers a run's summary can hold
+(:func:`plot_metric_names`). This module imports nothing heavy (the metrics' names are read
+from bullet_swarm.sim.metrics when a spec is checked).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import difflib
 import tomllib
 from collections.abc import Mapping
 from pathlib import Path
@@ -54,6 +57,13 @@ RESERVED = {"seed": "the seeds are the spec's 'seeds' key",
 #: Metrics plotted when the spec's [plots] names none (those a run has).
 DEFAULT_PLOT_METRICS = ("min_horizontal_distance_m", "vertical_overlap_time_s",
                         "path_error_mean_m", "downwash_altitude_loss_max_m")
+#: Numbers a run's summary holds besides the metrics of bullet_swarm.sim.metrics.summarise
+#: (its SUMMARY_METRICS): added by the run loop (sim/loop.py: contacts and timings;
+#: sense/layer.py: messages) and the run folder (output/folder.py: video_frames).
+#: tests/test_sweep.py checks that every plain numeric column of a sweep's table is one of the
+#: two.
+RUN_NUMBERS = ("contacts", "messages_sent", "messages_received", "wall_time_s", "setup_time_s",
+               "real_time_factor", "video_frames")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -265,4 +275,18 @@ def _plots(table, swept: tuple[str, ...], file) -> tuple[str | None, tuple[str, 
         raise ScenarioError(file, "plots.metrics", metrics,
                             "must be a list of summary metric names "
                             "(e.g. 'vertical_overlap_time_s')")
+    allowed = plot_metric_names()
+    for m in metrics:
+        if m not in allowed:
+            close = difflib.get_close_matches(m, allowed, n=1)
+            hint = f" (did you mean {close[0]!r}?)" if close else ""
+            raise ScenarioError(file, "plots.metrics", m, f"not a metric of a run's "
+                                f"summary{hint}; allowed: " + ", ".join(allowed))
     return x, tuple(metrics)
+
+
+def plot_metric_names() -> tuple[str, ...]:
+    """The metrics ``[plots] metrics`` may name: the numbers a run's summary can hold."""
+    from bullet_swarm.sim.metrics import SUMMARY_METRICS  # numpy: not with this module
+
+    return SUMMARY_METRICS + RUN_NUMBERS
