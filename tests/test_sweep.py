@@ -289,6 +289,8 @@ BAD_SPECS = [
     ('scenarios = ["nowhere.toml"]\n', "scenarios", "no such scenario file"),
     ('scenarios = ["tiny.toml"]\n[set]\nseed = 4\n', "set.seed", "spec's 'seeds'"),
     ('scenarios = ["tiny.toml"]\n[plots]\nx = "mpc.N"\n', "plots.x", "swept key"),
+    ('scenarios = ["tiny.toml"]\n[grid]\n"agents.radius" = [0.12, 0.15]\n[plots]\n'
+     'x = "agents.radius_m"\n', "agents.radius", "unknown key"),
     ('scenarios = ["tiny.toml"]\n[grid]\n"mpc.N" = [8, 10]\n[plots]\n'
      'metrics = ["vertical_overlap_time_s", "downwash_impulse_Ns"]\n', "plots.metrics",
      "did you mean 'downwash_impulse_total_Ns'?); allowed: duration_s, "),

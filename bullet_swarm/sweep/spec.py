@@ -148,7 +148,16 @@ def spec_from_dict(table: Mapping, file: str | Path = "<dict>", *, name: str | N
     spec = SweepSpec(name=name, description=description, scenarios=scenarios, seeds=seeds,
                      video=video, run_plots=run_plots, fixed=fixed, grid=grid, cases=cases,
                      file=str(file), base_dir=str(base_dir))
-    x, metrics = _plots(table.get("plots", {}), spec.swept_keys, file)
+    x, metrics = _plots(table.get("plots", {}), file)
+    swept = spec.swept_keys
+    if x is not None and x not in swept:
+        # The overrides first, checked against the scenarios as the plan checks them: with a
+        # misspelt [grid] key (agents.radius for plots.x = agents.radius_m) the error is that
+        # key's, not plots.x's.
+        from bullet_swarm.sweep.plan import plan
+        plan(spec)
+        raise ScenarioError(file, "plots.x", x, "must be a swept key ([grid] or [[cases]]): "
+                            + (", ".join(swept) if swept else "this spec sweeps none"))
     return dataclasses.replace(spec, plot_x=x, plot_metrics=metrics)
 
 
@@ -259,7 +268,8 @@ def _cases(value, file) -> tuple[dict, ...]:
     return tuple(cases)
 
 
-def _plots(table, swept: tuple[str, ...], file) -> tuple[str | None, tuple[str, ...]]:
+def _plots(table, file) -> tuple[str | None, tuple[str, ...]]:
+    """``plots.x`` (not yet checked against the swept keys) and the metrics."""
     if not isinstance(table, Mapping):
         raise ScenarioError(file, "plots", table, "must be a table (x, metrics)")
     for key, value in table.items():
@@ -267,9 +277,8 @@ def _plots(table, swept: tuple[str, ...], file) -> tuple[str | None, tuple[str, 
             raise ScenarioError(file, f"plots.{key}", value,
                                 "unknown key; allowed keys: " + ", ".join(PLOT_KEYS))
     x = table.get("x")
-    if x is not None and x not in swept:
-        raise ScenarioError(file, "plots.x", x, "must be a swept key ([grid] or [[cases]]): "
-                            + (", ".join(swept) if swept else "this spec sweeps none"))
+    if x is not None and not isinstance(x, str):
+        raise ScenarioError(file, "plots.x", x, "must be a swept key ([grid] or [[cases]])")
     metrics = table.get("metrics", list(DEFAULT_PLOT_METRICS))
     if not isinstance(metrics, list) or not all(isinstance(m, str) and m for m in metrics):
         raise ScenarioError(file, "plots.metrics", metrics,
