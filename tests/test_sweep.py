@@ -262,6 +262,43 @@ duration_s = 20.0
     assert os.listdir(out / "partial") == []
 
 
+def fake_finish(folder: Path, key: str, value: float) -> dict:
+    """A finished run folder, as a worker publishes it (no simulation)."""
+    summary = {"interrupted": False, "min_horizontal_distance_m": value,
+               "vertical_overlap_time_s": 2.0 * value}
+    (folder / "runs" / key).mkdir(parents=True)
+    (folder / "runs" / key / "summary.json").write_text(json.dumps(summary))
+    return summary
+
+
+def test_the_bar_counts_the_runs_that_finished_while_the_engine_stopped(tmp_path, base_file,
+                                                                      monkeypatch, capsys):
+    """A resumed sweep (3 of 12 finished before) stopped by Ctrl-C: one outcome had arrived,
+    two more runs were published while the engine stopped. The summary counts 6 finished;
+    the bar's last line must say 6/12 too (it said 4/12). The engine is a stand-in: no Dask,
+    no simulation."""
+    from bullet_swarm.sweep import engine
+
+    spec = sweep.spec_from_dict({"name": "bar", "scenarios": [str(base_file)], "seeds": 12})
+    runs, out = sweep.plan(spec), tmp_path / "out"
+    for i, r in enumerate(runs[:3]):
+        fake_finish(out, r.key, 1.0 + i)
+
+    def execute(client, function, jobs, prefix):
+        assert [j["key"] for j in jobs] == [r.key for r in runs[3:]]
+        done = [fake_finish(out, j["key"], 5.0 + i) for i, j in enumerate(jobs[:3])]
+        yield engine.Outcome(jobs[0]["key"], result={"summary": done[0], "skipped": False})
+        yield 2
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(engine, "connect", lambda scheduler, workers: contextlib.nullcontext())
+    monkeypatch.setattr(engine, "execute", execute)
+    result = sweep.run(spec, out, progress=True)
+    assert (result.interrupted, result.done, result.ran, result.skipped) == ("SIGINT", 6, 3, 3)
+    counts = re.findall(r"(\d+)/12 \[", capsys.readouterr().err)
+    assert counts and counts[0] == "3" and counts[-1] == "6", counts
+
+
 def _no_process_left(pgid: int, within_s: float = 15.0) -> None:
     """The stopped sweep's workers are gone (its process group is empty)."""
     deadline = time.monotonic() + within_s

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
-import functools
 import hashlib
 import multiprocessing
 import shutil
@@ -109,7 +108,7 @@ def _run(spec: SweepSpec, runs: list[Run], folder: store.SweepFolder, scheduler,
          progress: bool, t0: float) -> SweepResult:
     """:func:`run` once the runs and the folder are known."""
     timings = {"startup": 0.0, "runs": 0.0, "shutdown": 0.0, "collect": 0.0}
-    with folder.locked():
+    with folder.locked(), contextlib.ExitStack() as open_bars:
         folder.prepare(spec.as_dict())
         summaries = {r.key: s for r in runs if (s := folder.finished(r.key)) is not None}
         skipped = len(summaries)
@@ -119,12 +118,17 @@ def _run(spec: SweepSpec, runs: list[Run], folder: store.SweepFolder, scheduler,
         errors: dict[str, str] = {}
         ran: list[str] = []  # keys simulated by this call, filled as they arrive
         interrupted = None
+        bars: list[SweepProgress] = []  # the bar, made by _execute once the cluster is there
+
+        def make_bar() -> SweepProgress:
+            bars.append(open_bars.enter_context(contextlib.closing(SweepProgress(
+                spec.name, len(runs), skipped, enabled=progress))))
+            return bars[-1]
+
         try:
             if todo:
-                bar = functools.partial(SweepProgress, spec.name, len(runs), skipped,
-                                        enabled=progress)
-                _execute(todo, spec, folder, scheduler, workers, summaries, errors, ran, bar,
-                         timings)
+                _execute(todo, spec, folder, scheduler, workers, summaries, errors, ran,
+                         make_bar, timings)
         except KeyboardInterrupt as exc:
             interrupted = signals.signal_name(exc)
         t1 = time.perf_counter()
@@ -132,8 +136,11 @@ def _run(spec: SweepSpec, runs: list[Run], folder: store.SweepFolder, scheduler,
             for r in todo:        # what finished while the engine was stopping
                 if r.key not in summaries and (s := folder.finished(r.key)) is not None:
                     summaries[r.key] = s
-                    errors.pop(r.key, None)
+                    was_failed = errors.pop(r.key, None) is not None
                     ran.append(r.key)
+                    for bar in bars:  # its last line counts them, as the summary does
+                        bar.update(done=1, failed=-int(was_failed))
+            open_bars.close()
             result = _write_outputs(spec, runs, folder, summaries, errors)
         timings["collect"] = time.perf_counter() - t1
     timings["total"] = time.perf_counter() - t0
@@ -146,7 +153,8 @@ def _execute(todo: list[Run], spec: SweepSpec, folder: store.SweepFolder, schedu
     """Run the runs on the engine; fills ``summaries``, ``errors`` and ``ran`` (the keys this
     call simulated) as outcomes arrive, so that a stop keeps what came. The bar
     (``make_bar()``) appears once the cluster is there, so that a cluster that cannot be had
-    is one line."""
+    is one line; the caller closes it after adding the runs that finished while the engine
+    stopped."""
     from bullet_swarm.sweep.task import run_one
 
     t0 = time.perf_counter()
@@ -154,8 +162,8 @@ def _execute(todo: list[Run], spec: SweepSpec, folder: store.SweepFolder, schedu
              "folder": str(folder.path), "video": spec.video, "plots": spec.run_plots}
             for r in todo]
     unseen = False
-    with engine.connect(scheduler, workers) as client, \
-            contextlib.closing(make_bar()) as bar:
+    with engine.connect(scheduler, workers) as client:
+        bar = make_bar()  # closed by the caller, once it has counted the late runs
         t1 = time.perf_counter()
         timings["startup"] = t1 - t0
         threading.Thread(target=_import_collectors, name="sweep-imports", daemon=True).start()
