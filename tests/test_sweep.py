@@ -24,6 +24,7 @@ import pytest
 import bullet_swarm as bs
 from bullet_swarm import sweep
 from bullet_swarm.scenario import from_dict
+from bullet_swarm.sweep import plots as sweep_plots
 from bullet_swarm.sweep import spec as spec_mod
 from bullet_swarm.sweep import stats, store, table
 
@@ -297,6 +298,58 @@ def test_the_bar_counts_the_runs_that_finished_while_the_engine_stopped(tmp_path
     assert (result.interrupted, result.done, result.ran, result.skipped) == ("SIGINT", 6, 3, 3)
     counts = re.findall(r"(\d+)/12 \[", capsys.readouterr().err)
     assert counts and counts[0] == "3" and counts[-1] == "6", counts
+
+
+def test_a_changed_spec_under_the_same_name_keeps_only_its_own_plots_and_says_so(tmp_path,
+                                                                                base_file):
+    """A spec run again under its name with fewer runs and other metrics: its plots folder
+    holds exactly its plots (the sweep's earlier ones go, a user's file stays), the runs it
+    no longer has stay on disk out of the table, and the change is one warning line (the
+    command line's dry run too); the same spec once more warns nothing. All runs are made
+    finished by hand, so nothing is simulated."""
+    import warnings
+
+    out, plots = tmp_path / "out", tmp_path / "out" / "plots"
+    first = {"name": "reuse", "scenarios": [str(base_file)], "seeds": 2,
+             "grid": {"mpc.N": [8, 12]},
+             "plots": {"metrics": ["min_horizontal_distance_m", "vertical_overlap_time_s"]}}
+    for i, r in enumerate(sweep.plan(sweep.spec_from_dict(first))):
+        fake_finish(out, r.key, 1.0 + i)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", store.SpecChanged)
+        a = sweep.run(first, out, progress=False)
+    assert (a.ran, a.skipped) == (0, 4)
+    assert sorted(p.name for p in a.plots) == ["min_horizontal_distance_m_vs_mpc.N.png",
+                                               "vertical_overlap_time_s_vs_mpc.N.png"]
+    (plots / "mine.png").write_bytes(b"not the sweep's")
+
+    second = {**first, "grid": {"mpc.N": [8]}, "plots": {"metrics": ["vertical_overlap_time_s"]}}
+    spec_file = write_spec(tmp_path, 'name = "reuse"\nscenarios = ["tiny.toml"]\nseeds = 2\n'
+                           '[grid]\n"mpc.N" = [8]\n'
+                           '[plots]\nmetrics = ["vertical_overlap_time_s"]\n')
+    dry = cli(spec_file, "--out", out, "--dry-run", cwd=tmp_path, timeout=60)
+    assert dry.returncode == 0 and dry.stderr.count("\n") == 1, dry.stderr
+    assert dry.stderr.startswith("bullet_swarm: warning: sweep folder") and \
+        "finished runs of the same resolved scenarios are reused" in dry.stderr, dry.stderr
+    with pytest.warns(store.SpecChanged, match="the others stay on disk") as seen:
+        b = sweep.run(second, out, progress=False)
+    assert len(seen) == 1
+    assert (b.ran, b.skipped, len(b.table)) == (0, 2, 2)
+    assert len(os.listdir(out / "runs")) == 4  # the spec's other runs are kept
+    assert sorted(p.name for p in plots.glob("*.png")) == [
+        "mine.png", "vertical_overlap_time_s_vs_mpc.N.png"] == sorted(
+        ["mine.png"] + [p.name for p in b.plots])
+
+    # a folder from before written.json: the sweep's PNGs are known by their names
+    (plots / sweep_plots.WRITTEN_FILE).unlink()
+    (plots / "path_error_mean_m_vs_agents.count.png").write_bytes(b"an old plot")
+    (plots / "notes_vs_me.png").write_bytes(b"not a metric: the user's")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", store.SpecChanged)
+        c = sweep.run(second, out, progress=False)
+    assert sorted(p.name for p in plots.glob("*.png")) == [
+        "mine.png", "notes_vs_me.png", "vertical_overlap_time_s_vs_mpc.N.png"]
+    assert c.table.equals(b.table)
 
 
 def _no_process_left(pgid: int, within_s: float = 15.0) -> None:

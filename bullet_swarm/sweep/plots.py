@@ -5,15 +5,24 @@ One PNG per metric, ``plots/<metric>_vs_<key>.png``, from the aggregate table
 when there are several) is one series. A numeric key gives lines with a shaded band (the
 confidence interval of the mean); a key with text values (``avoidance.method``) gives points
 with error bars, the series side by side.
+
+The folder holds exactly the current spec's plots: :func:`keep_only` removes the PNGs an
+earlier collection wrote that this one did not (a metric or an x key the spec no longer has),
+as recorded in ``plots/written.json``; nothing else there is touched. A folder from before
+that record was kept has its sweep-made PNGs recognised by name (``<metric>_vs_<key>.png``,
+``<metric>`` a metric a spec may plot).
 """
 
 from __future__ import annotations
 
+import json
 import re
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from pathlib import Path
 
 PLOTS_DIR = "plots"
+#: The plots the last collection wrote (names in PLOTS_DIR): what keep_only may remove.
+WRITTEN_FILE = "written.json"
 
 
 def choose_x(frame, swept: Sequence[str], requested: str | None) -> str | None:
@@ -84,3 +93,40 @@ def plot(agg, x: str, series_keys: Sequence[str], metrics: Sequence[str],
 def _safe(name: str) -> str:
     return re.sub(r"[^A-Za-z0-9_.-]", "_", name) or "_"
 
+
+def keep_only(folder: Path, written: Iterable[Path]) -> list[Path]:
+    """Remove the plots an earlier collection of this sweep folder wrote that are not among
+    ``written`` (this collection's), and record ``written`` for the next one. Returns the
+    files removed."""
+    out = Path(folder) / PLOTS_DIR
+    names = sorted({Path(p).name for p in written})
+    removed = []
+    for name in sorted(_written_before(out) - set(names)):
+        path = out / name
+        if path.is_file():
+            path.unlink()
+            removed.append(path)
+    if names or out.is_dir():
+        out.mkdir(exist_ok=True)
+        tmp = out / (WRITTEN_FILE + ".tmp")
+        tmp.write_text(json.dumps(names, indent=1) + "\n")
+        tmp.replace(out / WRITTEN_FILE)
+    return removed
+
+
+def _written_before(out: Path) -> set[str]:
+    """The PNG names in ``out`` that an earlier collection wrote (see the module docstring)."""
+    try:
+        names = json.loads((out / WRITTEN_FILE).read_text())
+    except FileNotFoundError:
+        from bullet_swarm.sweep.spec import plot_metric_names
+
+        metrics = set(plot_metric_names())
+        return {p.name for p in out.glob("*_vs_*.png")
+                if p.name.partition("_vs_")[0] in metrics} if out.is_dir() else set()
+    except (OSError, ValueError):
+        return set()  # unreadable: remove nothing
+    if not isinstance(names, list):
+        return set()
+    # plain PNG names only: nothing outside the plots folder, whatever the file says
+    return {n for n in names if isinstance(n, str) and n.endswith(".png") and Path(n).name == n}

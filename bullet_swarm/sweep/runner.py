@@ -109,6 +109,7 @@ def _run(spec: SweepSpec, runs: list[Run], folder: store.SweepFolder, scheduler,
     """:func:`run` once the runs and the folder are known."""
     timings = {"startup": 0.0, "runs": 0.0, "shutdown": 0.0, "collect": 0.0}
     with folder.locked(), contextlib.ExitStack() as open_bars:
+        folder.check_spec(spec.as_dict())
         folder.prepare(spec.as_dict())
         summaries = {r.key: s for r in runs if (s := folder.finished(r.key)) is not None}
         skipped = len(summaries)
@@ -228,4 +229,5 @@ def _write_outputs(spec: SweepSpec, runs: list[Run], folder: store.SweepFolder,
     if x is not None and not agg.empty:
         series = [k for k in by if k != x and (k != "scenario" or len(spec.scenarios) > 1)]
         written = plots.plot(agg, x, series, spec.plot_metrics, folder.path)
+    plots.keep_only(folder.path, written)  # an earlier spec's plots go
     return frame, agg, written

@@ -2,13 +2,15 @@
 
 Layout (``videos/sweep-<name>/`` unless told otherwise)::
 
-    spec.json                 the spec as last run (plain data)
+    spec.json                 the spec as last run (plain data); a sweep run with another
+                              spec warns (SpecChanged) and reuses the finished runs it shares
     runs/<key>/               one finished run each: scenario.json, trajectory.npz,
                               summary.json (and plots, video when asked)
     partial/<key>-<random>/   runs in progress; emptied when a sweep starts
     runs.parquet, runs.csv    the tidy table, one row per run      (bullet_swarm.sweep.table)
     aggregate.md, .csv        per combination of overrides          (bullet_swarm.sweep.stats)
     plots/*.png               metrics against a swept key           (bullet_swarm.sweep.plots)
+    plots/written.json        the PNGs the last collection wrote (the others it wrote go)
     sweep.lock                held while a sweep runs here
 
 Loss-free by construction: a run is simulated into its own ``partial/`` folder and, once its
@@ -29,6 +31,7 @@ import json
 import os
 import shutil
 import uuid
+import warnings
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -78,6 +81,10 @@ def publish(attempt: Path, final: Path) -> bool:
     return False
 
 
+class SpecChanged(UserWarning):
+    """The sweep folder was last run with another spec (its ``spec.json``)."""
+
+
 class SweepFolder:
     """The folder of one sweep (see the module docstring)."""
 
@@ -112,6 +119,30 @@ class SweepFolder:
                 yield self
             finally:
                 fcntl.flock(fh, fcntl.LOCK_UN)
+
+    def recorded_spec(self) -> dict | None:
+        """The spec the folder was last run with (``spec.json``), None if none can be read."""
+        try:
+            recorded = json.loads((self.path / SPEC_FILE).read_text())
+        except (OSError, ValueError):
+            return None
+        return recorded if isinstance(recorded, dict) else None
+
+    def check_spec(self, spec_dict: dict) -> None:
+        """Warn (:class:`SpecChanged`, one line) when the folder was last run with another
+        spec than ``spec_dict`` (where the spec file is does not count)."""
+        recorded = self.recorded_spec()
+        if recorded is None:
+            return
+        now = json.loads(json.dumps(spec_dict))  # as spec.json has it: lists, not tuples
+        recorded.pop("file", None)
+        now.pop("file", None)
+        if recorded != now:
+            warnings.warn(SpecChanged(
+                f"sweep folder {str(self.path)!r} was last run with another spec (its "
+                f"{SPEC_FILE} differs): finished runs of the same resolved scenarios are "
+                f"reused; the others stay on disk in {RUNS}/, out of the table and the "
+                "plots"), stacklevel=2)
 
     def prepare(self, spec_dict: dict) -> None:
         """Record the spec, and drop what earlier attempts left unfinished (under the lock, so
