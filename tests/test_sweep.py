@@ -111,8 +111,10 @@ def test_a_2x2x3_sweep_gives_12_rows_equal_to_the_same_runs_made_one_by_one(tmp_
         "min_horizontal_distance_m_vs_mpc.N.png", "vertical_overlap_time_s_vs_mpc.N.png",
         "path_error_mean_m_vs_mpc.N.png"]
     # every plain number of a run's summary may be plotted (summarise's metrics and the
-    # loop's: bullet_swarm/sweep/spec.py RUN_NUMBERS); the sweep's timings too
-    numbers = {c for c in table.metric_columns(t, ["mpc.N", "agents.count"]) if "." not in c}
+    # loop's: bullet_swarm/sweep/spec.py RUN_NUMBERS); the sweep's timings too (a column of
+    # Nones only, stopped_by, is no number)
+    numbers = {c for c in table.metric_columns(t, ["mpc.N", "agents.count"])
+               if "." not in c and t[c].notna().any()}
     assert numbers <= set(spec_mod.plot_metric_names()), numbers - set(
         spec_mod.plot_metric_names())
     assert {"contacts", "wall_time_s", "video_frames"} <= numbers
