@@ -599,8 +599,10 @@ int64_t compact(double *restrict data, int64_t stride, int64_t n, double t,
 {
     const double *death = data + DEATH_T * stride, *fate = data + FATE * stride;
     int64_t m = 0;
-    for (int64_t i = 0; i < n; i++)
-        if (death[i] <= t) dead[m++] = i;
+    for (int64_t i = 0; i < n; i++) {          /* branch-free (dead has room for n) */
+        dead[m] = i;
+        m += death[i] <= t;
+    }
     if (m == 0) return n;
     for (int64_t a = 0; a < m; a++) counts[(int64_t)fate[dead[a]]] += 1;
     int64_t new_n = n - m, holes = 0;
