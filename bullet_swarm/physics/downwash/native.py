@@ -14,7 +14,9 @@ particles.py's constants, its one definition; and :class:`Kernels`, the compiled
 
 * ``window``: :func:`cull.window` (scan, look, reschedule, the window's exact test);
 * ``disc_and_directions``, ``particle_columns``: the steps of :func:`particles.emit` before and
-  after the attitude product, which stays numpy's (the random draws are numpy's too);
+  after the attitude product, which stays numpy's (the random draws are numpy's too); ``emit``:
+  the three, the columns written where ``Particles.reserve`` stored them (what the system
+  calls);
 * ``compact``: ``Particles.compact``, the survivors moved in the same order;
 * ``absorb``: the rays' outcome as system.py computes it with hits.absorbed_impulse_Ns and
   hits.per_drone (absorption, the impulses summed per drone in storage order).
@@ -36,15 +38,19 @@ on the cull sphere, ~1 cm outside the collision shapes, in or out of the ray tes
 tests/test_downwash.py checks the two against each other, to tolerances that say why.
 
 Loops run a field at a time over the particles due (gathered first), in blocks of 1024 (the
-work array's size is fixed whatever the number of particles, and stays in cache). For more than 32 drones a
-block is sorted by the horizontal grid cell (``CELL_M``) of the particles' positions, the
-drones are hashed into the same cells once per window, and each cell's particles are tested
-against the drones inside the box of their paths left, widened by the look-ahead
-(cull.LOOKAHEAD_M): the drones farther away cannot change the clamped minima, so the result
-is the numpy cull's over all drones, at a cost linear in the particles due (tens of drones
-each instead of all n). The loop over particle–drone pairs is vectorised, built for the
-widest vectors the CPU has (AVX-512, AVX2 or SSE2, chosen when the library loads: the same
-numbers).
+work array's size is fixed whatever the number of particles, and stays in cache). For more
+than 32 drones a block is sorted by the horizontal grid cell (``CELL_M``) of the particles'
+positions, the drones are hashed into the same cells once per window, and each cell's
+particles are tested against the drones inside the box of their paths left, widened by the
+look-ahead (cull.LOOKAHEAD_M): the drones farther away cannot change the clamped minima, so
+the result is the numpy cull's over all drones, at a cost linear in the particles due (tens
+of drones each instead of all n). The per-particle loops and the loop over particle–drone
+pairs are vectorised, built for the widest vectors the CPU has (AVX-512, AVX2 or SSE2, chosen
+when the library loads: the same numbers lane by lane); a cell's particles are padded to
+whole vectors for the pairs (their copies' minima are dropped). The rows of the particle
+state and of the work array are offset from one another by a cache line
+(``particles.row_length``, ``ROW_PAD``): the loops touch up to 21 rows at one column, which
+at a common address modulo 4 kB would all fall in one set of the L1 cache.
 """
 
 from __future__ import annotations
@@ -176,7 +182,7 @@ def _rows(array: np.ndarray) -> np.ndarray:
 class Kernels:
     """The compiled twins of the numpy code, for the particles ``parts``: :meth:`window`
     (``cull.window``), :meth:`disc_and_directions` and :meth:`particle_columns` (the steps of
-    ``particles.emit``), :meth:`absorb` (the rays' outcome in ``ParticleSystem._hit``) and
+    ``particles.emit``; :meth:`emit` all of it, in place), :meth:`absorb` (the rays' outcome in ``ParticleSystem._hit``) and
     :meth:`compact` (``Particles.compact``); same arguments and results. The scratch buffers
     are sized by the capacity, and the state's address is kept (``Particles`` never
     reallocates ``data``)."""
