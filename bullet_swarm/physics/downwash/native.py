@@ -182,10 +182,10 @@ def _rows(array: np.ndarray) -> np.ndarray:
 class Kernels:
     """The compiled twins of the numpy code, for the particles ``parts``: :meth:`window`
     (``cull.window``), :meth:`disc_and_directions` and :meth:`particle_columns` (the steps of
-    ``particles.emit``; :meth:`emit` all of it, in place), :meth:`absorb` (the rays' outcome in ``ParticleSystem._hit``) and
-    :meth:`compact` (``Particles.compact``); same arguments and results. The scratch buffers
-    are sized by the capacity, and the state's address is kept (``Particles`` never
-    reallocates ``data``)."""
+    ``particles.emit``; :meth:`emit` all of it, in place), :meth:`absorb` (the rays' outcome
+    in ``ParticleSystem._hit``) and :meth:`compact` (``Particles.compact``); same arguments
+    and results. The scratch buffers are sized by the capacity, and the state's address and
+    row stride are kept (``Particles`` never reallocates ``data``)."""
 
     def __init__(self, library: ctypes.CDLL, parts: Particles) -> None:
         self._lib = library

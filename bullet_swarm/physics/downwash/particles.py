@@ -31,8 +31,9 @@ particle emitted "in the future" (birth time after the current step) waits on it
 age is clipped at zero.
 
 Layout: one (fields, capacity) float array, a contiguous row per field, stored particles in
-columns [0, n) (each row a little longer than the capacity: :func:`row_length`). A particle is *live* while the clock is before its death time; an absorbed one
-gets a death time of −inf at once. Dead particles are dropped in batches (:meth:`compact`):
+columns [0, n) (each row a little longer than the capacity: :func:`row_length`). A particle
+is *live* while the clock is before its death time; an absorbed one gets a death time of −inf
+at once. Dead particles are dropped in batches (:meth:`compact`):
 removal fills the holes with the last columns (order is not kept), so it costs O(dead).
 """
 
