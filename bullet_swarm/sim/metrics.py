@@ -173,8 +173,11 @@ def free_mask(t_s: np.ndarray, horizontal_m: np.ndarray, pairs: np.ndarray, n: i
 
 #: Up to this many (tick, pair) distances the pair metrics are computed from all pairs at once
 #: (fast for small swarms); above it, tick by tick from the close pairs only (k-d tree), so
-#: that a thousand agents over 2400 ticks need O(n) memory, not 10 GB of distances.
-DENSE_PAIR_LIMIT = 20_000_000
+#: that a thousand agents over 2400 ticks need O(n) memory, not 10 GB of distances. Measured
+#: (random swarms, AMD EPYC, 2026-12-23): 64 agents x 1200 ticks (2.4 M) dense 0.23 s, tree
+#: 0.58 s; 256 x 200 (6.5 M) dense 1.35 s, tree 0.22 s; 1024 x 20 (10 M) dense 13 s, tree
+#: 0.15 s (the dense path's temporaries outgrow the caches and fresh memory is slow).
+DENSE_PAIR_LIMIT = 3_000_000
 
 
 def _dense_pair_metrics(t_s, pos, footprint_radius_m):
