@@ -101,6 +101,10 @@ def method_configs(methods=METHODS) -> tuple[Config, ...]:
 HEIGHT_CONFIGS = tuple(Config(m, {METHOD_KEY: m, DOWNWASH_KEY: True}) for m in METHODS) + (
     Config("orca3d, no particles", {METHOD_KEY: "orca3d", DOWNWASH_KEY: False}),)
 REFERENCE = HEIGHT_CONFIGS[-1]
+#: The check of goals (1) and (2) at issue 17's run length when the height sweep is shorter:
+#: the two ends of the sweep, the three configurations the goals compare.
+CHECK_HEIGHTS_M = (HEIGHTS_M[0], HEIGHTS_M[-1])
+CHECK_CONFIGS = (HEIGHT_CONFIGS[0], HEIGHT_CONFIGS[METHODS.index("wake")], REFERENCE)
 
 
 @dataclass(frozen=True)
@@ -149,6 +153,7 @@ SECTIONS = [
             "blocks of 128 in alternating directions (no particles)."),
 ]
 HEIGHT_SWEEP = "crossing_16_height"
+CHECK_SWEEP = "crossing_16_height_full"
 #: Written beside a sweep's table when this script ran it: its wall time (s), runs simulated.
 WALL_FILE = "make_results_wall.json"
 
@@ -409,12 +414,11 @@ def welch(a: np.ndarray, b: np.ndarray) -> tuple[float, float, float]:
     return d, d - half, d + half
 
 
-def goals(height, pair) -> str:
-    """Issue 17's three goals checked on the runs: what each asks, the numbers, met or not."""
-    table = height.table[height.table["status"] == "done"]
+def goals_1_2(table, heights) -> list[str]:
+    """Issue 17's goals (1) and (2) on a height sweep's runs at ``heights``: the numbers, met or
+    not."""
     wake, orca2d = HEIGHT_CONFIGS[METHODS.index("wake")], HEIGHT_CONFIGS[0]
-    lines = ["## Issue 17's goals, checked on these runs", ""]
-    lines += [f"**(1) At every separation: wake's worst altitude loss ≤ "
+    lines = [f"**(1) At every separation: wake's worst altitude loss ≤ "
               f"{100 * GOAL_ALTITUDE_LOSS_M:.0f} cm, and its p95 path error not worse than "
               "orca2d's.** The altitude loss is judged on the worst run of all the seeds and "
               "on the mean's 95 % CI; \"not worse\" means that the 95 % CI of the difference "
@@ -422,7 +426,7 @@ def goals(height, pair) -> str:
               "| separation | wake: altitude loss, mean (CI high) / worst run (cm) | ≤ 2 cm? | "
               "p95, wake − orca2d (cm), 95 % CI | not worse? |", "|---|---|---|---|---|"]
     all_met = True
-    for h in HEIGHTS_M:
+    for h in heights:
         at = table[table[HEIGHT_KEY] == h]
         loss = values(wake.rows(at), "downwash_altitude_loss_max_m")
         st = describe(loss.tolist())
@@ -438,11 +442,11 @@ def goals(height, pair) -> str:
                      f" | {100 * d:+.1f} ({100 * lo:+.1f} to {100 * hi:+.1f}) | "
                      f"{'yes' if p95_ok else 'no'} |")
     lines += ["", f"Goal (1): **{'met' if all_met else 'not met'}**.", ""]
-    top = table[table[HEIGHT_KEY] == HEIGHTS_M[-1]]
+    top = table[table[HEIGHT_KEY] == heights[-1]]
     w = describe(values(wake.rows(top), "path_error_p95_m").tolist())
     r = describe(values(REFERENCE.rows(top), "path_error_p95_m").tolist())
     ratio = w["mean"] / r["mean"]
-    lines += [f"**(2) At {separation_m(HEIGHTS_M[-1]):g} m: wake's p95 path error within "
+    lines += [f"**(2) At {separation_m(heights[-1]):g} m: wake's p95 path error within "
               f"{GOAL_P95_RATIO:g}× of orca3d without particles.** wake "
               f"{100 * w['mean']:.1f} cm (95 % CI {100 * w['ci95_low']:.1f}–"
               f"{100 * w['ci95_high']:.1f}), reference {100 * r['mean']:.1f} cm "
@@ -452,6 +456,28 @@ def goals(height, pair) -> str:
               f"**{'met' if ratio <= GOAL_P95_RATIO else 'not met'}**"
               + ("" if ratio <= GOAL_P95_RATIO else
                  f", by {ratio / GOAL_P95_RATIO:.2f}× the allowed ratio") + ".", ""]
+    return lines
+
+
+def check_rows(table, heights) -> list[str]:
+    """The check sweep's own numbers: p95 path error and worst altitude loss per configuration
+    and separation."""
+    lines = ["| method | " + " | ".join(f"p95, {separation_m(h):g} m (cm)" for h in heights)
+             + " | " + " | ".join(f"altitude loss, {separation_m(h):g} m (cm)" for h in heights)
+             + " |", "|---|" + "---|" * (2 * len(heights))]
+    for c in CHECK_CONFIGS:
+        cells = [cell(c.rows(table[table[HEIGHT_KEY] == h]), key, 100.0, "{:.1f}")
+                 for key in ("path_error_p95_m", "downwash_altitude_loss_max_m") for h in heights]
+        lines.append(f"| {c.label} | " + " | ".join(cells) + " |")
+    return lines + [""]
+
+
+def goals(height, pair, check=None) -> str:
+    """Issue 17's three goals checked on the runs: what each asks, the numbers, met or not;
+    with ``check`` (the 60 s runs at the two ends), goals (1) and (2) again on those."""
+    table = height.table[height.table["status"] == "done"]
+    lines = ["## Issue 17's goals, checked on these runs", ""]
+    lines += goals_1_2(table, HEIGHTS_M)
     pt = pair.table[pair.table["status"] == "done"]
     pw = values(pt[pt[METHOD_KEY] == "wake"], "downwash_impulse_total_Ns")
     p2 = describe(values(pt[pt[METHOD_KEY] == "orca2d"], "downwash_impulse_total_Ns").tolist())
@@ -465,6 +491,21 @@ def goals(height, pair) -> str:
               f"**{'met' if ok else 'not met'}**"
               + ("" if ok else f", by {1e3 * (sw['mean'] - p2['ci95_high']):.2f} mN·s above "
                                "orca2d's CI") + ".", ""]
+    if check is not None:
+        ct = check.table[check.table["status"] == "done"]
+        first = ct.iloc[0]
+        n = sorted({len(c.rows(ct[ct[HEIGHT_KEY] == h])) for c in CHECK_CONFIGS
+                    for h in CHECK_HEIGHTS_M})
+        lines += [f"### Goals (1) and (2) with issue 17's {first['duration_s']:.0f} s runs, at "
+                  "the two ends", "",
+                  f"The height sweep above runs {table['duration_s'].iloc[0]:.0f} s a run (the "
+                  f"compute budget); this sweep repeats the two ends ({', '.join(f'{separation_m(h):g}' for h in CHECK_HEIGHTS_M)} m "
+                  f"apart) at {first['duration_s']:.0f} s, {'/'.join(map(str, n))} seeds, for "
+                  "the three configurations the goals compare. Each cell: mean ± half-width of "
+                  "the 95 % CI.", ""]
+        lines += check_rows(ct, CHECK_HEIGHTS_M)
+        lines += [line.replace("**(1) At every separation:", "**(1) At these separations:")
+                  for line in goals_1_2(ct, CHECK_HEIGHTS_M)]
     return "\n".join(lines)
 
 
@@ -483,6 +524,13 @@ def height_spec(seeds: int, duration_s: float | None = None) -> dict:
             "grid": {HEIGHT_KEY: list(HEIGHTS_M)},
             "cases": [dict(c.where) for c in HEIGHT_CONFIGS],
             "plots": {"x": HEIGHT_KEY, "metrics": [m[0] for m in HEIGHT_METRICS]}}
+
+
+def check_spec(seeds: int) -> dict:
+    return {"name": f"results_{CHECK_SWEEP}", "scenarios": ["crossing_16"], "seeds": seeds,
+            "set": {"agents.jitter_m": JITTER_M} | HEIGHT_SET,
+            "grid": {HEIGHT_KEY: list(CHECK_HEIGHTS_M)},
+            "cases": [dict(c.where) for c in CHECK_CONFIGS]}
 
 
 def obtain(name: str, spec: dict, work: Path, reuse: bool, walls: list):
@@ -535,6 +583,9 @@ def main() -> None:
     sweeps = {}
     plan = [(HEIGHT_SWEEP, height_spec(seeds_for.get(HEIGHT_SWEEP, args.seeds),
                                        args.height_duration_s))]
+    short = args.height_duration_s and args.height_duration_s != HEIGHT_SET["duration_s"]
+    if short:
+        plan.append((CHECK_SWEEP, check_spec(seeds_for.get(CHECK_SWEEP, args.seeds))))
     for sec in SECTIONS:
         if sec.name == "crossing_16_quadrotor":
             continue                       # the height sweep's lowest crossing
@@ -566,7 +617,7 @@ def main() -> None:
         sections.append(text)
         claims.append(row)
     height = height_section(sweeps[HEIGHT_SWEEP])
-    goal_text = goals(sweeps[HEIGHT_SWEEP], sweeps["downwash_pair"])
+    goal_text = goals(sweeps[HEIGHT_SWEEP], sweeps["downwash_pair"], sweeps.get(CHECK_SWEEP))
     discussion = (DOCS / "results_discussion.md").read_text()
     command = f"python docs/make_results.py --seeds {args.seeds}" + (
         f" --height-duration-s {args.height_duration_s:g}" if args.height_duration_s else "") + (
