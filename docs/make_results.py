@@ -631,8 +631,8 @@ def main() -> None:
             "count over seeds, with its spread, not one run. Methods: `orca2d` (the paper's, infinitely tall cylinders), `orca3d` "
             "(spheres), `none`, and `wake` (ours, docs/method.md §3.6: the forbidden region "
             "is the wake's cone within a band below the upper drone).", "",
-            "| sweep | runs | simulated when the sweep last ran | simulation wall time, "
-            "summed over the runs (s) | the sweep's wall time when it last ran (s) |", "|---|---:|---:|---:|---:|",
+            "| sweep | runs | runs simulated by this script's calls to it, all of them | "
+            "simulation wall time, summed over the runs (s) | the calls' wall time, summed (s) |", "|---|---:|---:|---:|---:|",
             *[f"| {n} | {k} | {r} | {c:.0f} | {w:.0f} |" for n, k, c, w, r in walls], "",
             "## The central claim, in counts", "",
             "Runs in which some drone was ever vertically above another (horizontal distance "
