@@ -345,6 +345,10 @@ class MPCConfig(Section):
     slack_l1: float = option(1e3, "linear weight of the ORCA slacks", lo=0.0, hi=MAX_WEIGHT,
                              lo_open=True)
     slack_l2: float = option(1e4, "quadratic weight of the ORCA slacks", lo=0.0, hi=MAX_WEIGHT)
+    disturbance_tau_s: float = option(0.0, "disturbance observer's time constant, s (ours; 0 = "
+                                      "off, the paper's MPC): the command becomes the MPC's "
+                                      "minus the filtered gap between the measured and the "
+                                      "commanded acceleration", lo=0.0, hi=60.0)
 
 
 @dataclasses.dataclass(frozen=True)

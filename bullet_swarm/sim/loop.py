@@ -20,6 +20,7 @@ import numpy as np
 
 from bullet_swarm import registry
 from bullet_swarm.method.avoidance import AvoidanceRows, right_hand_bias
+from bullet_swarm.method.disturbance import DisturbanceObserver
 from bullet_swarm.method.field import horizon_reference
 from bullet_swarm.method.mpc import SwarmMPC, spare_threads
 from bullet_swarm.models.base import Fleet
@@ -166,6 +167,8 @@ def simulate(sc: Scenario, *, progress: bool = True,
         threads = spare_threads(n, registry.SOLVERS.get(sc.mpc.solver),
                                 busy_cores=1 if video else 0)
     u_prev = np.zeros((n, 3))
+    observer = (DisturbanceObserver(n, 3, dt, sc.mpc.disturbance_tau_s, sc.mpc.u_max_mps2)
+                if sc.mpc.disturbance_tau_s > 0.0 else None)
     lead = dt * np.arange(1, horizon + 1)[:, None]  # time ahead of each horizon step, s
     contacts: list = []
     interrupted, stopped_by = False, None
@@ -245,12 +248,14 @@ def simulate(sc: Scenario, *, progress: bool = True,
                     if seen is not None and seen.faults.frozen.any():
                         u = seen.faults.hold(u, pc, vc, sc.mpc.u_max_mps2)
                     c3 = clock()
-                    fleet.step(u, dt)
+                    # the MPC's command, less the disturbance it does not model (off: u)
+                    sent = u if observer is None else observer.command(u, vc)
+                    fleet.step(sent, dt)
                     u_prev = u
                     c4 = clock()
                     for source in sources:
                         model_row.update(source.log_row())
-                    log.record(t_s=t, positions_m=p, velocities_mps=v, commands_mps2=u,
+                    log.record(t_s=t, positions_m=p, velocities_mps=v, commands_mps2=sent,
                                reference_positions_m=ref.positions_m[:, 1],
                                reference_velocities_mps=here.velocity_mps,
                                curve_distance_m=here.distance_m, curve_point_m=here.closest_m,
