@@ -21,6 +21,7 @@ from typing import Mapping
 import numpy as np
 
 from bullet_swarm import registry, resources
+from bullet_swarm.constants import PHYSICS_HZ
 from bullet_swarm.config import (PYTHON_SOURCE, AgentsConfig, AvoidanceConfig, FieldConfig,
                                  MPCConfig, ScenarioError, Section, VideoConfig, build, option,
                                  registry_choices, to_table)
@@ -63,7 +64,7 @@ class Scenario(Section):
     duration_s: float = option(60.0, "simulated duration, s", lo=0.0, hi=1e5, lo_open=True)
     seed: int = option(0, "random seed (start jitter, particles)", lo=0)
     model: str = option("point-mass", "agent model", choices=registry_choices("MODELS"))
-    physics_hz: float = option(240.0, "physics rate of the quadrotor model, Hz; an integer "
+    physics_hz: float = option(PHYSICS_HZ, "physics rate of the quadrotor model, Hz; an integer "
                                "multiple of the control rate 1/mpc.T_s", lo=10.0, hi=10000.0)
     curve: Curve = dataclasses.field(default_factory=CircleCurve)
     agents: AgentsConfig = dataclasses.field(default_factory=AgentsConfig)

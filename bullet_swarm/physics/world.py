@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import pybullet as p
 
-from bullet_swarm.constants import GRAVITY_MPS2
+from bullet_swarm.constants import GRAVITY_MPS2, PHYSICS_HZ
 
 
 def agent_colors(n: int) -> np.ndarray:
@@ -30,7 +30,7 @@ class World:
     point-mass model only moves bodies kinematically).
     """
 
-    physics_hz: float = 240.0
+    physics_hz: float = PHYSICS_HZ
     client: int = field(init=False)
     ground_id: int = field(init=False)
     body_ids: list[int] = field(init=False, default_factory=list)
