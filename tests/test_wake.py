@@ -340,19 +340,27 @@ def test_view_of_the_true_state_gives_the_same_rows():
     assert checked >= 4
 
 
+def degenerate_state(rng, trial: int):
+    """A small swarm in a degenerate state (n, positions, velocities): by turns two agents
+    coincident, two on one vertical, or neither; axes scaled to 0, 1e-9, 1 or 3; at rest or
+    moving."""
+    n = int(rng.integers(2, 7))
+    p = rng.uniform(-0.5, 0.5, (n, 3)) * rng.choice([0.0, 1e-9, 1.0, 3.0], 3)
+    if trial % 3 == 0:
+        p[1] = p[0]
+    if trial % 3 == 1:
+        p[1, :2] = p[0, :2]
+    v = rng.uniform(-0.5, 0.5, (n, 3)) * rng.choice([0.0, 1.0])
+    return n, p, v
+
+
 def test_degenerate_states_give_unit_normals():
     """Coincident agents, agents on one vertical, agents at rest: every used row has a finite
     unit normal and a finite offset, every empty slot a zero normal and NaN."""
     rng = np.random.default_rng([17, 6])
     config = AvoidanceConfig(method="wake")
     for trial in range(60):
-        n = int(rng.integers(2, 7))
-        p = rng.uniform(-0.5, 0.5, (n, 3)) * rng.choice([0.0, 1e-9, 1.0, 3.0], 3)
-        if trial % 3 == 0:
-            p[1] = p[0]
-        if trial % 3 == 1:
-            p[1, :2] = p[0, :2]
-        v = rng.uniform(-0.5, 0.5, (n, 3)) * rng.choice([0.0, 1.0])
+        n, p, v = degenerate_state(rng, trial)
         rows = WAKE.rows(p, v, config, 0.1, 3, 0.05)
         used = ~np.isnan(rows.offsets)
         length = np.linalg.norm(rows.normals, axis=-1)
@@ -460,13 +468,7 @@ def test_compiled_rows_equal_numpy_rows():
                              rng.choice([0.5, 1.0], (60, 60)))
         worst = max(worst, compiled_excess(p, v, config, radius, 4, 0.05, frames, view=view))
     for trial in range(30):  # coincident, on one vertical, at rest (as the degenerate test)
-        n = int(rng.integers(2, 7))
-        p = rng.uniform(-0.5, 0.5, (n, 3)) * rng.choice([0.0, 1e-9, 1.0, 3.0], 3)
-        if trial % 3 == 0:
-            p[1] = p[0]
-        if trial % 3 == 1:
-            p[1, :2] = p[0, :2]
-        v = rng.uniform(-0.5, 0.5, (n, 3)) * rng.choice([0.0, 1.0])
+        n, p, v = degenerate_state(rng, trial)
         worst = max(worst, compiled_excess(p, v, config, 0.1, 3, 0.05, [CF] * n))
     assert worst <= 1.0, worst
     # the planted disagreement: agent 0 moved by 1 nm in the compiled rows only
