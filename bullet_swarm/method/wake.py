@@ -42,7 +42,6 @@ from bullet_swarm.method import wake_shape
 from bullet_swarm.method.avoidance import AvoidanceMethod, AvoidanceRows, NeighbourView, pair_radii
 from bullet_swarm.method.neighbours import pairs_within
 from bullet_swarm.method.orca import RECIPROCAL_SHARE
-from bullet_swarm.method.wake_shape import AirframeFigures
 
 
 @lru_cache(maxsize=1)
@@ -91,10 +90,7 @@ class WakeAvoidance(AvoidanceMethod):
             frames = (frames,) * n
         if len(frames) != n:
             raise ValueError(f"wake: {len(frames)} airframes given for {n} agents")
-        index: dict = {}
-        kinds = np.array([index.setdefault(frame, len(index)) for frame in frames],
-                         dtype=np.int64)
-        return kinds, [AirframeFigures.of(frame) for frame in index]
+        return wake_shape.airframe_kinds(frames)
 
     # ----- the interface -----
     def rows(self, positions_m, velocities_mps, config, radius_m, horizon, dt_s, view=None,
@@ -158,9 +154,7 @@ class WakeAvoidance(AvoidanceMethod):
             return self._cache[1]
         kinds, distinct = self.figures(n, airframes)
         dw = self.downwash or _default_downwash()
-        band = np.array([[wake_shape.band_depth_m(u, l, config.wake_force_fraction,
-                                                  dw.spread_sigma) for l in distinct]
-                         for u in distinct])
+        band = wake_shape.band_matrix_m(distinct, config.wake_force_fraction, dw.spread_sigma)
         fig = {name: np.array([getattr(f, name) for f in distinct])[kinds]
                for name in ("tip_radius_m", "rotor_height_m", "mass_kg")}
         geo = PairGeometry(band, kinds, fig["tip_radius_m"], fig["rotor_height_m"],

@@ -60,6 +60,22 @@ class AirframeFigures:
                    rotor_height_m=airframe.rotor_height_m, mass_kg=airframe.mass_kg)
 
 
+def airframe_kinds(airframes) -> tuple[np.ndarray, list[AirframeFigures]]:
+    """Each drone's airframe kind (n,) int, in order of first appearance, and the distinct
+    airframes' figures, from one airframe per drone."""
+    index: dict = {}
+    kinds = np.array([index.setdefault(frame, len(index)) for frame in airframes],
+                     dtype=np.int64)
+    return kinds, [AirframeFigures.of(frame) for frame in index]
+
+
+def band_matrix_m(figures, force_fraction: float, spread_sigma: float) -> np.ndarray:
+    """(K, K) :func:`band_depth_m` of every airframe kind's jet (row, upper) on every other's
+    (column, lower), m."""
+    return np.array([[band_depth_m(u, l, force_fraction, spread_sigma) for l in figures]
+                     for u in figures])
+
+
 def band_depth_m(upper: AirframeFigures, lower: AirframeFigures, force_fraction: float,
                  spread_sigma: float) -> float:
     """H_ul: the depth below the upper drone's centre beyond which its jet pushes the lower

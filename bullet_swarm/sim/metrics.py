@@ -180,6 +180,12 @@ def free_mask(t_s: np.ndarray, horizontal_m: np.ndarray, pairs: np.ndarray, n: i
 DENSE_PAIR_LIMIT = 3_000_000
 
 
+def all_pairs_at_once(ticks: int, n: int) -> bool:
+    """Whether a run of ``ticks`` ticks and n agents is small enough for the all-pairs path
+    (:data:`DENSE_PAIR_LIMIT`)."""
+    return ticks * n * (n - 1) // 2 <= DENSE_PAIR_LIMIT
+
+
 def _dense_pair_metrics(t_s, pos, footprint_radius_m):
     """The pair metrics from every pair at every tick: (metrics, jam (T, n))."""
     h, full, pairs = pair_distances(pos)
@@ -253,7 +259,7 @@ def pair_metrics(t_s: np.ndarray, positions_m: np.ndarray, footprint_radius_m,
     (DENSE_PAIR_LIMIT); both ways give the same numbers (tested)."""
     ticks, n = positions_m.shape[:2]
     if dense is None:
-        dense = ticks * n * (n - 1) // 2 <= DENSE_PAIR_LIMIT
+        dense = all_pairs_at_once(ticks, n)
     out, jam = (_dense_pair_metrics if dense else _sparse_pair_metrics)(
         t_s, positions_m, footprint_radius_m)
     out["vertical_overlap_time_s"] = float(out["vertical_overlap_time_s"] * dt_s)
@@ -311,8 +317,9 @@ def fault_metrics(log: dict, faults, footprint_radius_m, dt_s: float,
     other drone (and which, when), the vertical-overlap time of pairs involving a, the
     downwash impulse a received (downward, N·s; with the particles), the body contacts
     involving a ((tick, pair) samples; quadrotor model), the minimum 3D distance, and when
-    a crashed (None if it did not); ``started`` False for a fault the run ended before. Crashed drones leave the distances and the overlap from
-    their crash on, as in :func:`summarise`."""
+    a crashed (None if it did not); ``started`` False for a fault the run ended before.
+    Crashed drones leave the distances and the overlap from their crash on, as in
+    :func:`summarise`."""
     t, pos = log["t_s"], log["positions_m"]
     n = pos.shape[1]
     crashed = crashed_mask(pos)
@@ -368,9 +375,8 @@ def stalls(positions_m: np.ndarray, dt_s: float, speed_mps: float,
     ``stall_time_max_s``, the longest stall: the longest stretch of time covered by one
     agent's consecutive stalled windows (0 if none; a pause of P s at the field's speed
     gives P + 5 s, the windows reaching into the flight on each side). Both None for a run
-    shorter than one window. Positions
-    (T, n, 3) m; ``flying`` (T, n): only windows whose two ends are flying count (a crashed
-    drone is not stalled)."""
+    shorter than one window. Positions (T, n, 3) m; ``flying`` (T, n): only windows whose two
+    ends are flying count (a crashed drone is not stalled)."""
     ticks, n = positions_m.shape[:2]
     w = int(round(STALL_WINDOW_S / dt_s))
     if ticks <= w or n == 0:  # no whole window: nothing can be said
@@ -421,9 +427,8 @@ def summarise(log: dict, footprint_radius_m, dt_s: float,
         pairs_out, jam = pair_metrics(t, scene, footprint_radius_m, dt_s)
         out.update(pairs_out)
         if wake_regions is not None:
-            ticks, n = scene.shape[:2]
             out.update(wake_band.wake_band_metrics(
-                scene, wake_regions, dt_s, dense=ticks * n * (n - 1) // 2 <= DENSE_PAIR_LIMIT))
+                scene, wake_regions, dt_s, dense=all_pairs_at_once(*scene.shape[:2])))
     if reference_speed_mps is not None:
         out.update(stalls(pos, dt_s, reference_speed_mps, flying))
     out.update(path_following(t, log["curve_distance_m"], flying))

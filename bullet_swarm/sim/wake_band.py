@@ -46,11 +46,8 @@ class WakeRegions:
     def of(cls, airframes, downwash, force_fraction: float) -> WakeRegions:
         """From one airframe per drone (CrazyflieParams), the jet's constants
         (DownwashParams) and the threshold fraction η of the lower drone's weight."""
-        index: dict = {}
-        kinds = np.array([index.setdefault(a, len(index)) for a in airframes], dtype=np.int64)
-        figs = [wake_shape.AirframeFigures.of(a) for a in index]
-        band = np.array([[wake_shape.band_depth_m(u, l, force_fraction, downwash.spread_sigma)
-                          for l in figs] for u in figs])
+        kinds, figs = wake_shape.airframe_kinds(airframes)
+        band = wake_shape.band_matrix_m(figs, force_fraction, downwash.spread_sigma)
         return cls(kinds, np.array([f.tip_radius_m for f in figs]),
                    np.array([f.rotor_height_m for f in figs]), band,
                    float(downwash.scatter_tan), float(force_fraction))
@@ -90,7 +87,7 @@ def wake_band_metrics(positions_m: np.ndarray, regions: WakeRegions, dt_s: float
     (T, n, 3) m (a drone moved out of the scene is never inside). ``dense``: every pair at
     every tick at once, or tick by tick from the pairs within :attr:`WakeRegions.reach_m`
     (k-d tree; for large swarms): the same numbers either way (tested); the caller chooses by
-    size (bullet_swarm/sim/metrics.py, DENSE_PAIR_LIMIT)."""
+    size (bullet_swarm/sim/metrics.py, all_pairs_at_once)."""
     ticks, n = positions_m.shape[:2]
     eta = regions.force_fraction
     if n < 2 or ticks == 0:
