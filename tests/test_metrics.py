@@ -492,3 +492,74 @@ def test_an_episode_is_measured_from_no_higher_than_the_branch():
     assert got["downwash_altitude_loss_per_drone_m"] == pytest.approx([0.03, 0.03], abs=1e-12)
     earlier = [rel[20, a] - rel[20:41, a].min() for a in range(2)]
     assert earlier[0] == pytest.approx(0.07) and earlier[1] == pytest.approx(0.03)
+
+
+# ----- the push's cost, against the same run without particles -----
+
+def fly_height(t_s, setpoint_m, force_n, kp, kd, ki, mass_kg=0.027):
+    """The height of a drone under a PID height loop (gains per kg) tracking ``setpoint_m``
+    (T,) with an external vertical force ``force_n`` (T,): semi-implicit Euler at the log's
+    tick, starting on the set-point at rest (an independent model, not the simulator)."""
+    dt = t_s[1] - t_s[0]
+    z, v, integral, out = setpoint_m[0], 0.0, 0.0, []
+    for k in range(len(t_s)):
+        out.append(z)
+        e = setpoint_m[k] - z
+        integral += e * dt
+        a = kp * e - kd * v + ki * integral + force_n[k] / mass_kg
+        v += a * dt
+        z += v * dt
+    return np.array(out)
+
+
+def manoeuvre_scene(push_fraction, ki):
+    """Two drones, the first flying a manoeuvre that takes it 3 cm under its (level) curve
+    from 10 to 14 s, the second level; hits on the first from 11 to 13 s, with a downward
+    push of ``push_fraction`` of its weight over them (0: the same manoeuvre unpushed).
+    Returns (t, positions with the push, positions without, curve points, hits)."""
+    t = np.arange(0.0, 20.0, 0.05)
+    dip = np.where((t > 10) & (t < 14), 0.03 * np.sin(np.pi * (t - 10) / 4) ** 2, 0.0)
+    hits = np.zeros((len(t), 2), int)
+    hits[(t >= 11) & (t <= 13), 0] = 1
+    force = -push_fraction * 0.027 * 9.81 * hits[:, 0]
+    gains = dict(kp=25.0, kd=10.0, ki=ki)
+    pos, base = np.zeros((len(t), 2, 3)), np.zeros((len(t), 2, 3))
+    pos[:, :, 2] = base[:, :, 2] = 1.0
+    pos[:, 0, 2] = fly_height(t, 1.0 - dip, force, **gains)
+    base[:, 0, 2] = fly_height(t, 1.0 - dip, np.zeros(len(t)), **gains)
+    curve = pos.copy()
+    curve[..., 2] = 1.0
+    return t, pos, base, curve, hits
+
+
+def test_push_loss_books_the_push_and_not_the_manoeuvre():
+    """The manoeuvre unpushed, with hits at its dip: the curve-relative episode metric books
+    the dip (the baseline that must fail, ~3 cm); against the run without particles it is 0.
+    Pushed with 2 % of the weight for 2 s under a loop without integral action: the push's
+    cost is the loop's steady offset F / k_p (the push lasts 20 of its time constants),
+    and the curve-relative figure mixes it with the dip."""
+    t, unpushed, base, curve, hits = manoeuvre_scene(0.0, ki=0.0)
+    books = metrics.downwash(t, unpushed, curve, np.zeros((len(t), 2, 3)), hits, DT)
+    assert books["downwash_altitude_loss_max_m"] > 0.02          # the manoeuvre, misbooked
+    assert metrics.push_altitude_loss(unpushed, base, hits, DT)["push_altitude_loss_max_m"] \
+        == pytest.approx(0.0, abs=1e-12)
+    t, pushed, base, curve, hits = manoeuvre_scene(0.02, ki=0.0)
+    got = metrics.push_altitude_loss(pushed, base, hits, DT)
+    steady = 0.02 * 9.81 / 25.0                                  # F / (m k_p), m
+    assert got["push_altitude_loss_max_m"] == pytest.approx(steady, rel=0.02)
+    assert got["push_altitude_loss_per_drone_m"][1] == 0.0
+    assert got["below_baseline_run_max_m"] == pytest.approx(steady, rel=0.02)
+
+
+def test_push_loss_of_a_loop_with_integral_action_is_smaller_but_registers():
+    """The same push under a loop that integrates: it costs less than the offset of the loop
+    without, and more than nothing (a planted push is not explained away)."""
+    t, pushed, base, _, hits = manoeuvre_scene(0.02, ki=40.0)
+    loss = metrics.push_altitude_loss(pushed, base, hits, DT)["push_altitude_loss_max_m"]
+    assert 0.2 * 0.02 * 9.81 / 25.0 < loss < 0.8 * 0.02 * 9.81 / 25.0
+
+
+def test_push_loss_needs_matching_runs():
+    t, pushed, base, _, hits = manoeuvre_scene(0.02, ki=0.0)
+    with pytest.raises(ValueError, match="same ticks and drones"):
+        metrics.push_altitude_loss(pushed, base[:-1], hits, DT)

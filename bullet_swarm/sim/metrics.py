@@ -189,6 +189,58 @@ DOWNWASH_EPISODE_GAP_S = 0.5
 DOWNWASH_AFTERMATH_S = 1.0
 
 
+def downwash_episodes(hit: np.ndarray, dt_s: float) -> list[tuple[int, int]]:
+    """One drone's downwash episodes, ``hit`` (T,) True at ticks with hits: [(first, last)]
+    tick of each, gaps shorter than :data:`DOWNWASH_EPISODE_GAP_S` merged."""
+    ticks = np.nonzero(hit)[0]
+    if ticks.size == 0:
+        return []
+    gap = max(1, round(DOWNWASH_EPISODE_GAP_S / dt_s))
+    breaks = np.nonzero(np.diff(ticks) > gap)[0]
+    return list(zip(np.r_[ticks[0], ticks[breaks + 1]].tolist(),
+                    np.r_[ticks[breaks], ticks[-1]].tolist()))
+
+
+def episode_drops(height_m: np.ndarray, hit: np.ndarray, dt_s: float) -> np.ndarray:
+    """(n,) per drone, the worst drop of ``height_m`` (T, n: its height above a reference)
+    over its downwash episodes (``hit`` (T, n), :func:`downwash_episodes`): from the height
+    at an episode's first hit, or from the reference where the drone was above it then, to
+    the lowest height until :data:`DOWNWASH_AFTERMATH_S` after its last hit; 0 without
+    hits or drop, m."""
+    after = round(DOWNWASH_AFTERMATH_S / dt_s)
+    loss = np.zeros(height_m.shape[1])
+    for a in range(height_m.shape[1]):
+        z = height_m[:, a]
+        for k0, k1 in downwash_episodes(hit[:, a], dt_s):
+            loss[a] = max(loss[a], min(z[k0], 0.0) - z[k0:k1 + after + 1].min())
+    return loss + 0.0  # never -0.0
+
+
+def push_altitude_loss(positions_m: np.ndarray, baseline_positions_m: np.ndarray,
+                       hits: np.ndarray, dt_s: float) -> dict:
+    """What the downwash's push costs in altitude: the downwash episodes' loss
+    (:func:`episode_drops`) measured against the same run without particles
+    (``baseline_positions_m`` (T, n, 3): the same scenario and seed, ``downwash.enabled``
+    false and with it the wake feed-forward) instead of against the curve, so that a drop the
+    drone's own manoeuvre or its loop's tracking makes (a side step off a bending curve, the
+    overshoot where a vertical stretch turns) is in both runs and cancels, and a drop the push
+    makes is not. ``positions_m`` (T, n, 3) and ``hits`` (T, n): the run with particles;
+    the two runs' ticks must match. Also the worst the drone is below its baseline over the
+    whole run, hits or not (the two runs drift apart where the pair's avoidance decides
+    differently, so this one is an upper bound, m)."""
+    positions_m = np.asarray(positions_m, float)
+    baseline_positions_m = np.asarray(baseline_positions_m, float)
+    if positions_m.shape != baseline_positions_m.shape:
+        raise ValueError(f"the run and its baseline must have the same ticks and drones, got "
+                         f"{positions_m.shape} and {baseline_positions_m.shape}")
+    gap = positions_m[..., 2] - baseline_positions_m[..., 2]  # (T, n) above the baseline
+    loss = episode_drops(gap, np.asarray(hits) > 0, dt_s)
+    below = np.maximum(-gap, 0.0).max(axis=0, initial=0.0) + 0.0
+    return {"push_altitude_loss_max_m": float(loss.max(initial=0.0)),
+            "push_altitude_loss_per_drone_m": [float(x) for x in loss],
+            "below_baseline_run_max_m": float(below.max(initial=0.0))}
+
+
 def downwash(t_s: np.ndarray, positions_m: np.ndarray, curve_point_m: np.ndarray,
              impulse_Ns: np.ndarray, hits: np.ndarray, dt_s: float, *,
              reference_m: np.ndarray | None = None) -> dict:
@@ -207,21 +259,9 @@ def downwash(t_s: np.ndarray, positions_m: np.ndarray, curve_point_m: np.ndarray
     """
     down = 0.0 - impulse_Ns[..., 2].sum(axis=0)  # (n,); 0.0 - s: never -0.0 in the summary
     hit = hits > 0
-    loss = np.zeros(positions_m.shape[1])
-    gap = max(1, round(DOWNWASH_EPISODE_GAP_S / dt_s))
-    after = round(DOWNWASH_AFTERMATH_S / dt_s)
     ref = (reference_height_m(t_s, positions_m, curve_point_m) if reference_m is None
            else reference_m)
-    for a in range(positions_m.shape[1]):
-        ticks = np.nonzero(hit[:, a])[0]
-        if ticks.size == 0:
-            continue
-        breaks = np.nonzero(np.diff(ticks) > gap)[0]
-        starts = np.r_[ticks[0], ticks[breaks + 1]]
-        ends = np.r_[ticks[breaks], ticks[-1]]
-        z = positions_m[:, a, 2] - ref[:, a]
-        for k0, k1 in zip(starts, ends):
-            loss[a] = max(loss[a], min(z[k0], 0.0) - z[k0:k1 + after + 1].min())
+    loss = episode_drops(positions_m[..., 2] - ref, hit, dt_s)
     return {"downwash_impulse_total_Ns": float(down.sum()),
             "downwash_impulse_per_drone_Ns": [float(x) for x in down],
             "downwash_hit_time_s": float(hit.sum(axis=0).max() * dt_s),
