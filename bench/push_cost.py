@@ -57,7 +57,9 @@ def one(run: Path, dt_s: float) -> dict:
     twin = simulate(twin_of(run), progress=False, threads=1)
     cpu = time.process_time() - t0
     hits = saved["downwash_hits"]
-    push = metrics.push_altitude_loss(saved["positions_m"], twin.log["positions_m"], hits, dt_s)
+    push = metrics.push_altitude_loss(saved["t_s"], saved["positions_m"], saved["curve_point_m"],
+                                      hits, twin.log["positions_m"], twin.log["curve_point_m"],
+                                      dt_s)
     return {**{k: summary.get(k) for k in KEYS},
             "twin_episode_loss_m": curve_episode_loss(twin.log, hits, dt_s),
             "twin_altitude_loss_run_max_m": twin.summary["altitude_loss_run_max_m"],
@@ -93,7 +95,7 @@ def main() -> None:
     frame = pd.DataFrame(rows)
     print("\nper method, cm (median / worst of the runs); impulse mN s (median / worst):")
     for m, g in frame.groupby("method"):
-        def cell(k, scale=100):
+        def cell(k, scale=100, g=g):
             return f"{scale * g[k].median():.2f} / {scale * g[k].max():.2f}"
         print(f"  {m:7s} n={len(g):2d}  episode vs curve {cell('downwash_altitude_loss_max_m')}"
               f"  twin's, same episodes {cell('twin_episode_loss_m')}"

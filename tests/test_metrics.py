@@ -541,10 +541,10 @@ def test_push_loss_books_the_push_and_not_the_manoeuvre():
     t, unpushed, base, curve, hits = manoeuvre_scene(0.0, ki=0.0)
     books = metrics.downwash(t, unpushed, curve, np.zeros((len(t), 2, 3)), hits, DT)
     assert books["downwash_altitude_loss_max_m"] > 0.02          # the manoeuvre, misbooked
-    assert metrics.push_altitude_loss(unpushed, base, hits, DT)["push_altitude_loss_max_m"] \
-        == pytest.approx(0.0, abs=1e-12)
+    unbooked = metrics.push_altitude_loss(t, unpushed, curve, hits, base, curve, DT)
+    assert unbooked["push_altitude_loss_max_m"] == pytest.approx(0.0, abs=1e-12)
     t, pushed, base, curve, hits = manoeuvre_scene(0.02, ki=0.0)
-    got = metrics.push_altitude_loss(pushed, base, hits, DT)
+    got = metrics.push_altitude_loss(t, pushed, curve, hits, base, curve, DT)
     steady = 0.02 * 9.81 / 25.0                                  # F / (m k_p), m
     assert got["push_altitude_loss_max_m"] == pytest.approx(steady, rel=0.02)
     assert got["push_altitude_loss_per_drone_m"][1] == 0.0
@@ -554,12 +554,32 @@ def test_push_loss_books_the_push_and_not_the_manoeuvre():
 def test_push_loss_of_a_loop_with_integral_action_is_smaller_but_registers():
     """The same push under a loop that integrates: it costs less than the offset of the loop
     without, and more than nothing (a planted push is not explained away)."""
-    t, pushed, base, _, hits = manoeuvre_scene(0.02, ki=40.0)
-    loss = metrics.push_altitude_loss(pushed, base, hits, DT)["push_altitude_loss_max_m"]
+    t, pushed, base, curve, hits = manoeuvre_scene(0.02, ki=40.0)
+    loss = metrics.push_altitude_loss(t, pushed, curve, hits, base, curve,
+                                      DT)["push_altitude_loss_max_m"]
     assert 0.2 * 0.02 * 9.81 / 25.0 < loss < 0.8 * 0.02 * 9.81 / 25.0
 
 
 def test_push_loss_needs_matching_runs():
-    t, pushed, base, _, hits = manoeuvre_scene(0.02, ki=0.0)
+    t, pushed, base, curve, hits = manoeuvre_scene(0.02, ki=0.0)
     with pytest.raises(ValueError, match="same ticks and drones"):
-        metrics.push_altitude_loss(pushed, base[:-1], hits, DT)
+        metrics.push_altitude_loss(t, pushed, curve, hits, base[:-1], curve[:-1], DT)
+
+
+def test_push_loss_does_not_book_a_delay_along_a_sloping_curve():
+    """A drone that the hits delay by 0.5 s along a curve climbing at 0.1 m/s, on the curve
+    all along: against its baseline at the same time it is 5 cm lower, which a comparison of
+    heights above the ground books as a 5 cm drop; above the branch both are at 0, and
+    nothing is booked."""
+    t = np.arange(0.0, 10.0, DT)
+    along = np.minimum(np.maximum(t - 2.0, 0.0), 4.0)      # the baseline climbs 2..6 s
+    late = np.minimum(np.maximum(t - 2.5, 0.0), 4.0)       # 0.5 s behind it
+    base, pos = np.zeros((len(t), 1, 3)), np.zeros((len(t), 1, 3))
+    base[:, 0, 0], base[:, 0, 2] = 0.1 * along, 1.0 + 0.1 * along
+    pos[:, 0, 0], pos[:, 0, 2] = 0.1 * late, 1.0 + 0.1 * late
+    hits = np.zeros((len(t), 1), int)
+    hits[(t >= 1.5) & (t <= 2.5), 0] = 1
+    ground = pos[..., 2] - base[..., 2]
+    assert metrics.episode_drops(ground, hits > 0, DT)[0] == pytest.approx(0.05, abs=1e-9)
+    got = metrics.push_altitude_loss(t, pos, pos, hits, base, base, DT)
+    assert got["push_altitude_loss_max_m"] == 0.0 and got["below_baseline_run_max_m"] == 0.0

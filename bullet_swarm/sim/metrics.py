@@ -216,24 +216,35 @@ def episode_drops(height_m: np.ndarray, hit: np.ndarray, dt_s: float) -> np.ndar
     return loss + 0.0  # never -0.0
 
 
-def push_altitude_loss(positions_m: np.ndarray, baseline_positions_m: np.ndarray,
-                       hits: np.ndarray, dt_s: float) -> dict:
+def push_altitude_loss(t_s: np.ndarray, positions_m: np.ndarray, curve_point_m: np.ndarray,
+                       hits: np.ndarray, baseline_positions_m: np.ndarray,
+                       baseline_curve_point_m: np.ndarray, dt_s: float) -> dict:
     """What the downwash's push costs in altitude: the downwash episodes' loss
-    (:func:`episode_drops`) measured against the same run without particles
-    (``baseline_positions_m`` (T, n, 3): the same scenario and seed, ``downwash.enabled``
-    false and with it the wake feed-forward) instead of against the curve, so that a drop the
-    drone's own manoeuvre or its loop's tracking makes (a side step off a bending curve, the
-    overshoot where a vertical stretch turns) is in both runs and cancels, and a drop the push
-    makes is not. ``positions_m`` (T, n, 3) and ``hits`` (T, n): the run with particles;
-    the two runs' ticks must match. Also the worst the drone is below its baseline over the
-    whole run, hits or not (the two runs drift apart where the pair's avoidance decides
-    differently, so this one is an upper bound, m)."""
+    (:func:`episode_drops`, as :func:`downwash`'s) of the drone's height above its own branch
+    (:func:`reference_height_m`) less that height in the same run without particles (the
+    baseline: the same scenario and seed with ``downwash.enabled`` false, and so without the
+    wake feed-forward). A drop that the drone's own manoeuvre or its loop's tracking makes (a
+    side step off a sloping stretch of the curve, the overshoot where a vertical stretch
+    turns) is in both runs and cancels; a drop that the push makes is not in the baseline.
+    Heights above the branch, not above the ground, so that where the two runs drift apart
+    along a sloping curve (a push delays a drone by a fraction of a second) the curve's own
+    slope is not booked either. What the runs' drift leaves (their avoidance deciding
+    differently once apart) is booked, so the figure is an upper bound of the push's cost.
+
+    ``positions_m``, ``curve_point_m`` (T, n, 3) and ``hits`` (T, n): the run with particles;
+    ``baseline_positions_m``, ``baseline_curve_point_m`` (T, n, 3): the baseline's, same
+    ticks (ValueError otherwise); ``t_s`` (T,). Also ``below_baseline_run_max_m``: the most
+    the drone's height above its branch falls below the baseline's anywhere in the run, hits
+    or not, m."""
     positions_m = np.asarray(positions_m, float)
     baseline_positions_m = np.asarray(baseline_positions_m, float)
     if positions_m.shape != baseline_positions_m.shape:
         raise ValueError(f"the run and its baseline must have the same ticks and drones, got "
                          f"{positions_m.shape} and {baseline_positions_m.shape}")
-    gap = positions_m[..., 2] - baseline_positions_m[..., 2]  # (T, n) above the baseline
+    above = positions_m[..., 2] - reference_height_m(t_s, positions_m, curve_point_m)
+    base = baseline_positions_m[..., 2] - reference_height_m(t_s, baseline_positions_m,
+                                                             baseline_curve_point_m)
+    gap = above - base  # (T, n): how much higher above its branch than without particles
     loss = episode_drops(gap, np.asarray(hits) > 0, dt_s)
     below = np.maximum(-gap, 0.0).max(axis=0, initial=0.0) + 0.0
     return {"push_altitude_loss_max_m": float(loss.max(initial=0.0)),
