@@ -981,6 +981,11 @@ def wind_goal(crosswind, still) -> tuple[list[str], bool]:
         lines.append(f"| {c.label} | {100 * np.median(loss):.2f} / {100 * loss.max():.2f} | "
                      f"{'yes' if loss_ok else 'no'} | {1e3 * imp.mean():.1f} | {ni_text(ni)} |")
     others = [m for m in meeting if m != SHIPPED_METHOD]
+    lines += ["", "The altitude loss here is the hit episodes' drop below the drone's branch "
+              "(`downwash_altitude_loss_max_m`), which also books what the drone's own "
+              "manoeuvre does during its hits: for the avoiding methods, flown compensated, the "
+              "same runs without particles drop as much. The push's own cost, against those "
+              "runs, is `bench/push_cost.py`'s (docs/method.md, §3.6 and §8.7)."]
     return [*lines, "", f"Wind goal ({SHIPPED_METHOD}): {met_text(met)}"
             + (f"; both limits are met by {'; '.join(others)}" if others else "") + "." + why,
             ""], met
