@@ -453,25 +453,34 @@ def test_batched_numbers_equal_the_reference(crowds):
 
 
 def test_the_linear_term_row_by_row_is_the_whole_product():
-    """The cost's linear term, taken row by row (so that OpenBLAS does not spread a 1024-row
-    product over threads), is the (b, 3N) @ (3N, 3N) products of its definition, to
-    rounding, for a swarm of 1024 and of 3."""
+    """The cost's linear term (``qp_numbers``' g), taken row by row (so that OpenBLAS does not
+    spread a 1024-row product over threads), is the (b, 3N) @ (3N, 3N) products of its
+    definition built here from ``prediction_matrices`` and the config's weights, to rounding,
+    for a swarm of 1024 and of 3."""
     rng = np.random.default_rng(7)
-    mpc = AgentMPC(MPCConfig(solver="batched"), dims=2)
-    n = mpc.horizon
+    config = MPCConfig(solver="batched")
+    mpc = AgentMPC(config, dims=2)
+    n, dt = config.N, config.T_s
+    gp, gv = prediction_matrices(dt, n)
+    sp, sv = np.kron(gp, np.eye(3)), np.kron(gv, np.eye(3))
+    qp_w, qv_w = np.tile(config.Q[:3], n), np.tile(config.Q[3:], n)
+    lead_s = np.repeat(np.arange(1, n + 1) * dt, 3)
     for b in (1024, 3):
         x0 = rng.normal(0.0, 1.0, (b, 6))
         x_ref = rng.normal(0.0, 1.0, (b, n, 6))
         u_prev = rng.normal(0.0, 1.0, (b, 3))
-        got = mpc._linear_term(x0, x_ref, u_prev)
-        p_free = (x0[:, None, :3] + mpc._lead_s * x0[:, None, 3:]).reshape(b, -1)
+        normals = np.zeros((b, n, 1, 2))
+        offsets = np.full((b, n, 1), np.nan)
+        got = mpc.qp_numbers(x0, x_ref, normals, offsets, u_prev)[0]
+        p_free = np.tile(x0[:, :3], n) + lead_s * np.tile(x0[:, 3:], n)
         ep = p_free - x_ref[:, :, :3].reshape(b, -1)
         ev = np.tile(x0[:, 3:], n) - x_ref[:, :, 3:].reshape(b, -1)
-        want = 2 * (np.einsum("bi,i,ij->bj", ep, mpc._qp, mpc._Sp)
-                    + np.einsum("bi,i,ij->bj", ev, mpc._qv, mpc._Sv))
-        want[:, :3] -= 2 * mpc._dr0 * u_prev
+        want = 2 * (np.einsum("bi,i,ij->bj", ep, qp_w, sp)
+                    + np.einsum("bi,i,ij->bj", ev, qv_w, sv))
+        want[:, :3] -= 2 * np.asarray(config.dR, float) * u_prev
         assert got.shape == (b, 3 * n + mpc.n_slack)
         np.testing.assert_allclose(got[:, :3 * n], want, rtol=1e-12, atol=1e-12)
+        np.testing.assert_array_equal(got[:, 3 * n:], config.slack_l1)
 
 
 def test_the_compiled_row_check_judges_as_rows_hold(crowds):
