@@ -265,8 +265,11 @@ def downwash(t_s: np.ndarray, positions_m: np.ndarray, curve_point_m: np.ndarray
     until ``DOWNWASH_AFTERMATH_S`` after its last hit (worst over episodes), m. Relative to
     the curve, so that a drone that is hit while the curve itself descends is not counted as
     losing altitude; from no higher than the branch, so that a drone hit while above its
-    branch and flown back onto it is not either. ``reference_m`` (T, n): that
-    reference of this log, when the caller has it (as :func:`altitude_loss`'s).
+    branch and flown back onto it is not either. A drop that the drone's own manoeuvre
+    makes during its hits is booked too (a side step off a sloping stretch, the loop's lag
+    at a bend): :func:`push_altitude_loss` measures the push alone, against the same run
+    without particles. ``reference_m`` (T, n): that reference of this log, when the caller
+    has it (as :func:`altitude_loss`'s).
     """
     down = 0.0 - impulse_Ns[..., 2].sum(axis=0)  # (n,); 0.0 - s: never -0.0 in the summary
     hit = hits > 0
