@@ -7,10 +7,10 @@ WORK_SECTION is one section's sweep folder of docs/make_results.py (``--work``/<
 a copy of the page's ``windy_pair_crosswind`` or ``downwash_pair``; read only). For each done run
 of the chosen loop (``quadrotor.controller``; the compensated configurations are the
 ``mellinger`` ones) the script flies its twin, the run's own ``scenario.json`` with
-``downwash.enabled`` false (and so the wake feed-forward off), and prints per run: the episode
-metric against the curve (``downwash_altitude_loss_max_m``), the whole-run loss below the branch
-(``altitude_loss_run_max_m``), the same two for the twin (the twin has no hits: its episode
-figure is taken over the run's hit episodes), and the push's cost
+``downwash.enabled`` false (and so the wake feed-forward off; bullet_swarm/sim/twin.py), and
+prints per run: the episode metric against the curve (``downwash_altitude_loss_max_m``), the
+whole-run loss below the branch (``altitude_loss_run_max_m``), the same two for the twin (the
+twin has no hits: its episode figure is taken over the run's hit episodes), and the push's cost
 (bullet_swarm/sim/metrics.py ``push_altitude_loss``: the episodes' loss against the twin), with
 the downward impulse received. Nothing is written into WORK_SECTION.
 """
@@ -21,49 +21,18 @@ import argparse
 import csv
 import json
 import sys
-import time
 from pathlib import Path
 
-import numpy as np
 import pandas as pd
 
-from bullet_swarm.scenario import from_dict
-from bullet_swarm.sim import metrics
-from bullet_swarm.sim.loop import simulate
+from bullet_swarm.sim import twin
 
 KEYS = ("downwash_altitude_loss_max_m", "altitude_loss_run_max_m", "downwash_impulse_total_Ns")
 
 
-def twin_of(run: Path):
-    """The scenario of a saved run without particles (and without the wake feed-forward,
-    which needs them)."""
-    table = json.loads((run / "scenario.json").read_text())
-    table.pop("source", None)
-    return from_dict(table).with_overrides({"downwash.enabled": False,
-                                            "mpc.wake_feedforward": False})
-
-
-def curve_episode_loss(log: dict, hits: np.ndarray, dt_s: float) -> float:
-    """The episode metric against the curve (metrics.downwash's) of ``log``, over the
-    episodes of ``hits`` (T, n) (those of the run with particles, for its twin)."""
-    ref = metrics.reference_height_m(log["t_s"], log["positions_m"], log["curve_point_m"])
-    return float(metrics.episode_drops(log["positions_m"][..., 2] - ref, hits > 0, dt_s).max())
-
-
-def one(run: Path, dt_s: float) -> dict:
-    saved = dict(np.load(run / "trajectory.npz"))
+def one(run: Path) -> dict:
     summary = json.loads((run / "summary.json").read_text())
-    t0 = time.process_time()
-    twin = simulate(twin_of(run), progress=False, threads=1)
-    cpu = time.process_time() - t0
-    hits = saved["downwash_hits"]
-    push = metrics.push_altitude_loss(saved["t_s"], saved["positions_m"], saved["curve_point_m"],
-                                      hits, twin.log["positions_m"], twin.log["curve_point_m"],
-                                      dt_s)
-    return {**{k: summary.get(k) for k in KEYS},
-            "twin_episode_loss_m": curve_episode_loss(twin.log, hits, dt_s),
-            "twin_altitude_loss_run_max_m": twin.summary["altitude_loss_run_max_m"],
-            **push, "twin_cpu_s": cpu}
+    return {**{k: summary.get(k) for k in KEYS}, **twin.push_cost(run)}
 
 
 def main() -> None:
@@ -83,10 +52,9 @@ def main() -> None:
     rows = []
     for _, r in chosen.sort_values(["avoidance.method", "seed"]).iterrows():
         run = args.section / "runs" / r["run"]
-        dt_s = json.loads((run / "scenario.json").read_text())["mpc"]["T_s"]
         row = {"section": args.section.name, "method": r["avoidance.method"],
                "head_on": r["avoidance.head_on"], "seed": int(r["seed"]), "run": r["run"],
-               **one(run, dt_s)}
+               **one(run)}
         rows.append(row)
         print("  ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}"
                         for k, v in row.items() if not isinstance(v, list)), flush=True)

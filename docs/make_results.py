@@ -162,6 +162,14 @@ SHIPPED_METHOD = COMPENSATED_LABEL.format("orca3d")
 #: still-air twin is downwash_pair: the same scenario key for key but [wind].
 CROSSWIND = "windy_pair_crosswind"
 STILL_TWIN = "downwash_pair"
+#: The sections whose compensated runs also fly their twin without particles
+#: (bullet_swarm/sim/twin.py): the wind goal's altitude loss is the push's cost against it
+#: (:data:`PUSH_KEY`), the episode loss against the curve beside it.
+TWINNED = (CROSSWIND, STILL_TWIN)
+PUSH_KEY = "push_altitude_loss_max_m"
+#: The twin's figures kept in each run's folder, so that a resumed regeneration flies no twin
+#: twice.
+PUSH_FILE = "push_cost.json"
 #: Counted per configuration in the zero-heavy table: runs above these (the goals' limits).
 COUNTED_ABOVE = {"downwash_altitude_loss_max_m": GOAL_ALTITUDE_LOSS_M,
                  "altitude_loss_run_max_m": GOAL_ALTITUDE_LOSS_M,
@@ -436,7 +444,7 @@ def write_csv(table, speeds: dict, csv: Path) -> None:
     """The runs of a section, one row each: run key, seed, the swept values, the field speed
     the seed drew, then every reported number the runs have (SI units, as in summary.json)."""
     ids = [c for c in CSV_ID if c in table]
-    metrics = [k for k in report.METRICS if k in table and k not in ids]
+    metrics = [k for k in (*report.METRICS, PUSH_KEY) if k in table and k not in ids]
     out = table[ids].copy()
     for key in ids:
         out[key] = swept_column(out, key)
@@ -942,31 +950,38 @@ def anchor_goal(table) -> tuple[list[str], bool]:
 
 def wind_goal(crosswind, still) -> tuple[list[str], bool]:
     """In the 1 m/s crosswind (``crosswind``: that section's done runs), the compensated
-    method :data:`SHIPPED_METHOD` loses ≤ :data:`GOAL_ALTITUDE_LOSS_M` in its worst run and
-    receives no more downwash impulse than orca2d on the paper's loop in still air
-    (``still``: :data:`STILL_TWIN`'s runs; non-inferiority at :data:`GOAL_NOT_WORSE_RATIO`
-    on the ratio of the means). Every compensated method's figures are given; the verdict
-    is the shipped method's (its lines, met)."""
+    method :data:`SHIPPED_METHOD` loses ≤ :data:`GOAL_ALTITUDE_LOSS_M` to the push in its
+    worst run and receives no more downwash impulse than orca2d on the paper's loop in still
+    air (``still``: :data:`STILL_TWIN`'s runs; non-inferiority at
+    :data:`GOAL_NOT_WORSE_RATIO` on the ratio of the means). The loss judged is the push's
+    cost against the run's twin without particles (:data:`PUSH_KEY`, :func:`push_costs`)
+    where the runs have it, else the episodes' drop below the curve, which also books the
+    drone's own manoeuvre; both are shown. Every compensated method's figures are given; the
+    verdict is the shipped method's (its lines, met)."""
     configs = quadrotor_configs()
     base = values(config_named(configs, "orca2d").rows(still), "downwash_impulse_total_Ns")
     lines = [f"**Wind: in the 1 m/s crosswind ({CROSSWIND}), {SHIPPED_METHOD} loses ≤ "
-             f"{100 * GOAL_ALTITUDE_LOSS_M:g} cm (worst run) and receives no more downwash "
-             f"impulse than orca2d on the paper's loop in still air** ({STILL_TWIN}, "
-             "windy_pair's twin without the wind; non-inferiority at margin "
+             f"{100 * GOAL_ALTITUDE_LOSS_M:g} cm to the push (worst run) and receives no more "
+             "downwash impulse than orca2d on the paper's loop in still air** "
+             f"({STILL_TWIN}, windy_pair's twin without the wind; non-inferiority at margin "
              f"{GOAL_NOT_WORSE_RATIO:g} on the ratio of the means). orca2d in still air: "
              + (f"{1e3 * base.mean():.1f} mN·s mean over {len(base)} runs." if len(base)
                 else "no runs."), "",
-             "| method | altitude loss, median / worst run (cm) | "
+             "| method | push's cost, against the twin without particles: median / worst "
+             "run (cm) | episodes' drop below the curve: median / worst (cm) | "
              f"≤ {100 * GOAL_ALTITUDE_LOSS_M:g} cm? | impulse, mean "
              "(mN·s) | over orca2d's in still air (95 % CI) | no more? |",
-             "|---|---|---|---|---|---|"]
-    met, meeting, why = False, [], ""
+             "|---|---|---|---|---|---|---|"]
+    met, meeting, why, judged = False, [], "", set()
     for m in COMPENSATED_METHODS:
         c = config_named(configs, COMPENSATED_LABEL.format(m))
-        loss = values(c.rows(crosswind), "downwash_altitude_loss_max_m")
+        curve = values(c.rows(crosswind), "downwash_altitude_loss_max_m")
+        push = values(c.rows(crosswind), PUSH_KEY)
         imp = values(c.rows(crosswind), "downwash_impulse_total_Ns")
+        loss = push if len(push) == len(curve) else curve
+        judged.add("push" if loss is push else "curve")
         if len(loss) < 2 or len(imp) < 2 or len(base) < 2:
-            lines.append(f"| {c.label} | - | - | - | - | - |")
+            lines.append(f"| {c.label} | - | - | - | - | - | - |")
             continue
         loss_ok = bool(loss.max() <= GOAL_ALTITUDE_LOSS_M)
         ni = non_inferiority(imp, base, GOAL_NOT_WORSE_RATIO, ratio=True)
@@ -978,14 +993,22 @@ def wind_goal(crosswind, still) -> tuple[list[str], bool]:
                    f" {c.label} keeps its altitude but flies in the wake: 3D ORCA lets the "
                    "drones stack by construction, and the loop rejects the push it receives "
                    "instead of avoiding it.")
-        lines.append(f"| {c.label} | {100 * np.median(loss):.2f} / {100 * loss.max():.2f} | "
-                     f"{'yes' if loss_ok else 'no'} | {1e3 * imp.mean():.1f} | {ni_text(ni)} |")
+        pushed = (f"{100 * np.median(push):.2f} / {100 * push.max():.2f}" if len(push)
+                  else "-")
+        lines.append(f"| {c.label} | {pushed} | {100 * np.median(curve):.2f} / "
+                     f"{100 * curve.max():.2f} | {'yes' if loss_ok else 'no'} | "
+                     f"{1e3 * imp.mean():.1f} | {ni_text(ni)} |")
     others = [m for m in meeting if m != SHIPPED_METHOD]
-    lines += ["", "The altitude loss here is the hit episodes' drop below the drone's branch "
-              "(`downwash_altitude_loss_max_m`), which also books what the drone's own "
-              "manoeuvre does during its hits: for the avoiding methods, flown compensated, the "
-              "same runs without particles drop as much. The push's own cost, against those "
-              "runs, is `bench/push_cost.py`'s (docs/method.md, §3.6 and §8.7)."]
+    lines += ["", "The push's cost (`push_altitude_loss_max_m`, docs/method.md §8.7) is the hit "
+              "episodes' drop of the drone's height above its branch below the same height in "
+              "the run's twin, the same scenario and seed flown without particles (and so "
+              "without the feed-forward): the drone's own manoeuvre during its hits is in both "
+              "runs and cancels; what the two runs' drift leaves is booked, so it is an upper "
+              "bound. The episodes' drop below the curve (`downwash_altitude_loss_max_m`, the "
+              "other sections' figure) books the manoeuvre too: for the avoiding methods, "
+              "flown compensated, their twins drop as much."
+              + ("" if judged == {"push"} else
+                 " Some rows have no twins: their verdict is on the drop below the curve.")]
     return [*lines, "", f"Wind goal ({SHIPPED_METHOD}): {met_text(met)}"
             + (f"; both limits are met by {'; '.join(others)}" if others else "") + "." + why,
             ""], met
@@ -1211,6 +1234,34 @@ def obtain(name: str, spec: dict, work: Path, reuse: bool, walls: list,
     return result
 
 
+def push_costs(result, workers: int | None = None) -> int:
+    """Each done compensated run's push cost against its twin without particles
+    (:func:`bullet_swarm.sim.twin.push_cost`), flown on ``workers`` processes (None: one per
+    core) where its folder has no :data:`PUSH_FILE` yet, written there, and put into
+    ``result``'s table as :data:`PUSH_KEY` (NaN for the other runs). The twins flown."""
+    import multiprocessing
+    import os
+    from concurrent.futures import ProcessPoolExecutor
+
+    from bullet_swarm.sim import twin
+    table = result.table
+    done = table[table["status"] == "done"]
+    configs = quadrotor_configs()
+    keys = [k for m in COMPENSATED_METHODS
+            for k in config_named(configs, COMPENSATED_LABEL.format(m)).rows(done)["run"]]
+    files = {k: result.run_dir(k) / PUSH_FILE for k in keys}
+    todo = [k for k, f in files.items() if not f.is_file()]
+    if todo:
+        print(f"{len(todo)} twins without particles to fly", flush=True)
+        with ProcessPoolExecutor(max_workers=workers or os.cpu_count(),  # a fresh process
+                                 mp_context=multiprocessing.get_context("spawn")) as pool:
+            for k, cost in zip(todo, pool.map(twin.push_cost, [result.run_dir(k) for k in todo])):
+                files[k].write_text(json.dumps(cost, indent=2))
+    cost = {k: json.loads(f.read_text())[PUSH_KEY] for k, f in files.items()}
+    table[PUSH_KEY] = [cost.get(k, math.nan) for k in table["run"]]
+    return len(todo)
+
+
 def drawn_speeds(spec: dict) -> dict:
     """Each run's field speed (m/s) as its seed drew it, by run key (from the plan: the same
     resolved scenarios the runs were made from)."""
@@ -1303,6 +1354,8 @@ def main() -> None:
         sweeps[name] = obtain(name, spec, args.work, args.reuse, walls, args.workers,
                               args.resummarise)
         specs[name] = spec
+        if name in TWINNED:
+            push_costs(sweeps[name], args.workers)
     speeds = {}
     for name, spec in specs.items():
         speeds.update(drawn_speeds(spec))

@@ -93,3 +93,37 @@ def test_a_planted_push_registers_and_the_side_step_does_not(push):
     # than with no loop at all (half of 0.98 m/s² times the 4 s squared)
     assert 0.002 < got["push_altitude_loss_max_m"] < 0.5 * 0.981 * 4.0 ** 2
     assert got["push_altitude_loss_per_drone_m"][1] < 0.25 * got["push_altitude_loss_max_m"]
+
+
+@pytest.mark.slow
+def test_a_saved_runs_twin_flies_without_particles_and_books_a_planted_drop(tmp_path):
+    """bullet_swarm.sim.twin on a saved run folder: the twin is the run's scenario without
+    particles and without the feed-forward; a run whose saved heights are its twin's own
+    costs nothing (the baseline), and the same heights lowered by 2 cm through one planted
+    hit episode cost 2 cm."""
+    from bullet_swarm.sim import twin
+
+    sc = bs.load("downwash_pair").with_overrides({
+        "duration_s": 3.0, "quadrotor.controller": "mellinger", "mpc.wake_feedforward": True,
+        "video.enabled": False})
+    run = bs.simulate(sc, out=tmp_path / "run", video=False, plots=False).out_dir
+    flown = twin.twin_scenario(run)
+    assert flown.downwash.enabled is False and flown.mpc.wake_feedforward is False
+    assert flown.seed == sc.seed and flown.agents == sc.agents and flown.duration_s == 3.0
+    ghost = bs.simulate(flown, progress=False).log     # the twin, flown here independently
+    with np.load(run / "trajectory.npz") as npz:
+        saved = {k: npz[k] for k in npz.files}
+    t = saved["t_s"]
+    hits = np.zeros_like(saved["downwash_hits"])
+    episode = (t >= 1.0) & (t < 1.5)
+    hits[episode, 1] = 1
+    drop = np.where((t >= 1.2) & (t < 2.0), 0.02, 0.0)   # 2 cm lower from 1.2 s to 2 s
+    for label, lowered in (("its twin's own heights", 0.0), ("2 cm lower", 1.0)):
+        pos = ghost["positions_m"].copy()
+        pos[:, 1, 2] -= lowered * drop
+        np.savez(run / "trajectory.npz", **(saved | {"positions_m": pos,
+                                                     "curve_point_m": ghost["curve_point_m"],
+                                                     "downwash_hits": hits}))
+        cost = twin.push_cost(run)
+        assert cost["push_altitude_loss_per_drone_m"][0] == 0.0, label
+        assert cost["push_altitude_loss_max_m"] == pytest.approx(0.02 * lowered, abs=1e-9), label

@@ -113,13 +113,17 @@ def test_the_anchor_factor_is_a_ratio_of_medians_with_its_interval(mr):
     assert not mr.anchor_goal(height_table(mr, comp_loss=0.25, paper_orca3d_loss=0.9))[1]
 
 
-def pair_tables(mr, comp_loss=0.01, comp_impulse=0.05, still_orca2d_impulse=0.10):
+def pair_tables(mr, comp_loss=0.01, comp_impulse=0.05, still_orca2d_impulse=0.10,
+                comp_push=None):
+    """The crosswind and still-air sections; the shipped method loses ``comp_loss`` below
+    the curve and, with ``comp_push``, that much to the push against its twins."""
     configs = mr.quadrotor_configs()
     cross, still = [], []
     for c in configs:
         if c.label == mr.SHIPPED_METHOD:
+            twins = {} if comp_push is None else {mr.PUSH_KEY: spread(comp_push)}
             cross += rows(c, downwash_altitude_loss_max_m=spread(comp_loss),
-                          downwash_impulse_total_Ns=spread(comp_impulse))
+                          downwash_impulse_total_Ns=spread(comp_impulse), **twins)
         else:
             cross += rows(c, downwash_altitude_loss_max_m=spread(0.3),
                           downwash_impulse_total_Ns=spread(0.01))
@@ -138,6 +142,17 @@ def test_the_wind_goal_needs_both_the_loss_and_the_impulse(mr):
     # 3 cm of loss: the loss fails though the impulse is half
     lines, ok = mr.wind_goal(*pair_tables(mr, comp_loss=0.03))
     assert not ok and "flies in the wake" not in lines[-2]
+
+
+def test_the_wind_goal_judges_the_push_against_the_twin_where_there_is_one(mr):
+    # 3 cm below the curve, of which the push costs 0.5 cm: met, both figures shown
+    lines, ok = mr.wind_goal(*pair_tables(mr, comp_loss=0.03, comp_push=0.005))
+    row = next(line for line in lines if line.startswith(f"| {mr.SHIPPED_METHOD} |"))
+    assert ok and "| 0.50 / 0.53 | 3.00 / 3.15 | yes |" in row
+    # the push itself costs 3 cm: missed, though the curve figure is 1 cm
+    lines, ok = mr.wind_goal(*pair_tables(mr, comp_loss=0.01, comp_push=0.03))
+    assert not ok
+    assert "| 3.00 / 3.15 | 1.00 / 1.05 | no |" in "\n".join(lines)
 
 
 def sections_with(mr, stall=None, overlap=None, overlap_label="orca2d, compensated",
