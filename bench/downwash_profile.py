@@ -30,6 +30,7 @@ from pathlib import Path
 import numpy as np
 import pybullet as p
 
+from bullet_swarm import extras
 from bullet_swarm.physics.downwash.params import DownwashParams
 from bullet_swarm.physics.downwash.system import ParticleSystem
 from bullet_swarm.models.quadrotor import QuadrotorFleet
@@ -157,6 +158,7 @@ def main() -> None:
     parser.add_argument("--sim-s", type=float, default=3.0)
     parser.add_argument("--out", type=Path, default=ROOT / "docs" / "downwash_profile.png")
     args = parser.parse_args()
+    extras.require_or_exit("plots", "bench/downwash_profile.py (its figure)")
     pairs = [(dz, dxy) for dz in DZ_M for dxy in DXY_M]
     force_flat, thrust = measure(pairs, args.sim_s)
     force = force_flat.reshape(len(DZ_M), len(DXY_M))

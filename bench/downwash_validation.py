@@ -45,6 +45,7 @@ from pathlib import Path
 
 import numpy as np
 
+from bullet_swarm import extras
 from bullet_swarm.models.quadrotor.params import CrazyflieParams
 from bullet_swarm.physics.downwash.params import DownwashParams
 from bullet_swarm.validation import flightlogs as fl
@@ -203,6 +204,7 @@ def main() -> None:
     parser.add_argument("--write-calibration", action="store_true",
                         help="write tests/data/downwash_calibration.json")
     args = parser.parse_args()
+    extras.require_or_exit("plots", "bench/downwash_validation.py (its figures)")
     training = args.logs / "data" / "training"
     if not training.is_dir():
         sys.exit(f"--logs {args.logs}: no data/training folder (a checkout of "

@@ -74,6 +74,10 @@ def compare_wheels(wheels: list[Path], rounds: int, scratch: Path) -> None:
             c, t = fresh_install(w, scratch)
             cpu[w].append(c)
             wall[w].append(t)
+            # each install as it ends (stderr): any two wheels' pairwise ratios, not only
+            # against the first's
+            print(f"round {len(cpu[w])}: {w}: CPU {c:.1f} s, wall {t:.0f} s, load "
+                  f"{os.getloadavg()[0]:.1f}", file=sys.stderr, flush=True)
     first = wheels[0]
     print("| wheel | CPU s (median) | wall s (median) | CPU / first's (pairwise median) |")
     print("|---|---:|---:|---:|")

@@ -176,6 +176,9 @@ def main() -> None:
                     "command does) and measure the saved run's peak memory too")
     ap.add_argument("--one", type=int, help=argparse.SUPPRESS)
     args = ap.parse_args()
+    if args.plot:
+        from bullet_swarm import extras
+        extras.require_or_exit("plots", "bench/scale.py --plot")
     if args.one:
         print(json.dumps(one(args.one, args.model, args.seconds, args.solver, args.saved)))
         return

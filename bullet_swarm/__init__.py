@@ -28,6 +28,7 @@ PyBullet nor CasADi: the simulation's modules are imported by :func:`simulate`.
 from __future__ import annotations
 
 import os
+import warnings
 from pathlib import Path
 from typing import TYPE_CHECKING
 from collections.abc import Callable, Mapping
@@ -81,7 +82,9 @@ def simulate(sc: Scenario | RunParts | str | Path, *, out: str | Path | None = N
     ``video.enabled`` when saving; no video is drawn without ``out``. ``threads``: the MPC's
     solver threads (default: the spare cores). ``rerun``: also write a Rerun recording to
     this ``.rrd`` file (with ``out``; needs the viz extra, else
-    :class:`~bullet_swarm.extras.MissingExtra`)."""
+    :class:`~bullet_swarm.extras.MissingExtra`). ``plots``: the run folder's PNG plots, which
+    need the plots extra: without it the rest is written, ``result.summary["plots_skipped"]``
+    is the one line saying so and naming the pip command, and it is issued as a warning."""
     from bullet_swarm.sim.build import RunParts
     for key, value in (("out", out), ("rerun", rerun)):
         if value is not None and not isinstance(value, (str, os.PathLike)):
@@ -110,8 +113,11 @@ def simulate(sc: Scenario | RunParts | str | Path, *, out: str | Path | None = N
         sc = sc.with_overrides({"video.enabled": bool(video)})
     from bullet_swarm.output.folder import run_and_save
     from bullet_swarm.output.paths import new_run_outputs
-    return run_and_save(sc, new_run_outputs(Path(out), sc, rerun, flag="rerun"),
-                        progress=progress, plots=plots, threads=threads, rerun=rerun)
+    result = run_and_save(sc, new_run_outputs(Path(out), sc, rerun, flag="rerun"),
+                          progress=progress, plots=plots, threads=threads, rerun=rerun)
+    if result.summary.get("plots_skipped"):
+        warnings.warn(result.summary["plots_skipped"], stacklevel=2)
+    return result
 
 
 def rerender(run_dir: str | Path, **options) -> Path:

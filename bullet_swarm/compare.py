@@ -6,7 +6,9 @@ own run folder with its own video, then writes one comparison table (``compariso
 ``comparison.csv``) and one set of plots. Every number in the table is read from the runs'
 ``summary.json``, so the table and the runs cannot disagree. With ``--folders`` it runs
 nothing: the same table and plots of saved folders, simulated runs and flights
-(``python -m bullet_swarm.fly``) alike (:func:`compare_folders`).
+(``python -m bullet_swarm.fly``) alike (:func:`compare_folders`). The plots, the runs' and the
+comparison's, need the ``plots`` extra: without it everything else is written and one line
+says they were skipped (:func:`bullet_swarm.extras.plots_skipped`).
 """
 
 from __future__ import annotations
@@ -17,7 +19,7 @@ import sys
 import time
 from pathlib import Path
 
-from bullet_swarm import registry, report
+from bullet_swarm import extras, registry, report
 from bullet_swarm import scenario as scenario_mod
 from bullet_swarm.config import RENDERERS
 from bullet_swarm.output.paths import (DEFAULT_OUT_ROOT, FOLDER_TO_CREATE, OutputError,
@@ -102,6 +104,9 @@ def write_tables(summaries: dict[str, dict], out_dir: Path, title: str,
 
 def plot_comparison(logs: dict[str, dict], threshold_m: float | None,
                     out_dir: Path) -> list[Path]:
+    """The comparison's PNGs (none without the ``plots`` extra); returns their paths."""
+    if extras.plots_skipped() is not None:
+        return []
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -270,7 +275,15 @@ def _compare_folders(args) -> int:
     if not args.quiet:
         print(md.read_text())
         print(f"outputs in {out_dir}")
+    _say_if_plots_skipped()
     return 0
+
+
+def _say_if_plots_skipped() -> None:
+    """The one line of a comparison without the ``plots`` extra (for all its runs)."""
+    skipped = extras.plots_skipped()
+    if skipped is not None:
+        print(f"bullet_swarm: {skipped}", file=sys.stderr)
 
 
 def _compare(args) -> int:
@@ -312,6 +325,7 @@ def _compare(args) -> int:
     if not args.quiet:
         print(md.read_text())
         print(f"outputs in {out_dir}")
+    _say_if_plots_skipped()
     stopped = signals.received() or (signal.SIGINT if any(
         s.get("interrupted") for s in summaries.values()) else None)
     if stopped:

@@ -2,11 +2,15 @@
 to install a missing one.
 
 The core (``pip install bullet_swarm``) runs a scenario and writes its outputs. Each extra adds
-a job: ``sweep`` (Dask, pandas, pyarrow), ``viz`` (Rerun), ``rl`` (Gymnasium, PettingZoo),
-``docs`` (the documentation site), ``fly`` (cflib, for real Crazyflies). Their modules are
-imported only by the code that does that job, which first calls :func:`require`: without the
-extra, one :class:`MissingExtra` line names the ``pip install`` to run, and the command lines
-exit 2.
+a job: ``plots`` (matplotlib: the PNG plots), ``sweep`` (Dask, pandas, pyarrow), ``viz``
+(Rerun), ``rl`` (Gymnasium, PettingZoo), ``docs`` (the documentation site), ``fly`` (cflib,
+for real Crazyflies). Their modules are imported only by the code that does that job, which
+first calls :func:`require`: without the extra, one :class:`MissingExtra` line names the
+``pip install`` to run, and the command lines exit 2.
+
+The plots are the one part a job goes on without: a run, a comparison, a flight or a sweep
+without matplotlib writes everything else, and its command line prints
+:func:`plots_skipped`'s one line once (the summary of a run keeps it too).
 """
 
 from __future__ import annotations
@@ -16,6 +20,7 @@ from collections.abc import Sequence
 
 #: The modules each extra brings, as imported (the packages of pyproject.toml's extras).
 EXTRAS: dict[str, tuple[str, ...]] = {
+    "plots": ("matplotlib",),
     "sweep": ("dask", "distributed", "pandas", "pyarrow"),
     "viz": ("rerun",),
     "rl": ("gymnasium", "pettingzoo"),
@@ -65,3 +70,28 @@ def require(extra: str, job: str, modules: Sequence[str] | None = None) -> None:
     message = missing_message(extra, job, modules)
     if message is not None:
         raise MissingExtra(message)
+
+
+def require_or_exit(extra: str, job: str, modules: Sequence[str] | None = None) -> None:
+    """For scripts whose whole output needs ``extra`` (the benchmarks' and the docs' figure
+    writers): its one line as ``error: ...`` on stderr and exit 1 unless it is installed,
+    checked before any work."""
+    message = missing_message(extra, job, modules)
+    if message is not None:
+        raise SystemExit(f"error: {message}")
+
+
+def skipped_message(extra: str, what: str, modules: Sequence[str] | None = None) -> str | None:
+    """One line saying that ``what`` was left out because ``extra`` (or the ``modules`` of it
+    that make ``what``) is not installed, naming the command that adds it; None when it is."""
+    gone = missing_modules(extra, modules)
+    if not gone:
+        return None
+    return (f"{what} skipped: the {extra!r} extra is not installed (no module "
+            f"{', '.join(gone)}): {install_command(extra)}")
+
+
+def plots_skipped() -> str | None:
+    """The line of a run, a comparison, a flight or a sweep without the ``plots`` extra (the
+    PNG plots left out, the rest written), or None when matplotlib is installed."""
+    return skipped_message("plots", "PNG plots")

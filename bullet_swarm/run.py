@@ -226,6 +226,8 @@ def _run(args) -> int:
     if s.get("solver_failures"):
         print(f"bullet_swarm: warning: {s['solver_failures']} agent-ticks had failed solves "
               "(those agents braked); see solver_ok in trajectory.npz", file=sys.stderr)
+    if s.get("plots_skipped"):
+        print(f"bullet_swarm: {s['plots_skipped']}", file=sys.stderr)
     if result.interrupted or signals.received():   # also one that came as outputs were written
         return signals.exit_code(signals.received() or signal.SIGINT)
     failed = unwritten_line(out_dir, s)

@@ -1,7 +1,7 @@
 """The Rerun still of the README (docs/rerun_still_paper_physics_4.png): a recording's content
 at one tick, drawn as the viewer lays it out (the 3D world, one agent's velocity plane, the
 metrics up to that tick), read back from the .rrd file with the SDK's reader, for documentation
-where no viewer can run. Needs the ``viz`` extra (rerun-sdk) and matplotlib::
+where no viewer can run. Needs the ``viz`` extra (rerun-sdk) and the ``plots`` extra (matplotlib)::
 
     python -m bullet_swarm.run paper_physics_4 --duration 10 --no-video --rerun /tmp/pp4.rrd
     python docs/make_rerun_still.py /tmp/pp4.rrd --tick 150 --out docs/rerun_still_paper_physics_4.png
@@ -13,6 +13,7 @@ import argparse
 
 import numpy as np
 
+from bullet_swarm import extras
 from bullet_swarm.output.rerun_log import TICK
 
 
@@ -164,6 +165,7 @@ def main(argv=None) -> None:
     ap.add_argument("--agent", type=int, default=0, help="whose velocity plane is drawn")
     ap.add_argument("--out", default="rerun_still.png", help="the PNG written")
     args = ap.parse_args(argv)
+    extras.require_or_exit("plots", "docs/make_rerun_still.py")
     stills(args.recording, args.tick, args.out, agent=args.agent)
 
 

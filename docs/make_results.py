@@ -59,7 +59,7 @@ import imageio.v3 as iio
 import numpy as np
 
 import bullet_swarm as bs
-from bullet_swarm import sweep
+from bullet_swarm import extras, sweep
 from bullet_swarm.sweep import store
 from bullet_swarm import report
 from bullet_swarm.compare import COLUMNS
@@ -1266,6 +1266,7 @@ def main() -> None:
                          "their trajectory.npz with this code's metrics and write them into "
                          "their summary.json (runs simulated before the definition changed)")
     args = ap.parse_args()
+    extras.require_or_exit("plots", "docs/make_results.py (the page's figures)")
     seeds_for = {k: int(v) for k, v in pairs(args.seeds_for, "--seeds-for").items()}
     durations = pairs(args.duration_for, "--duration-for")
     if args.swarm_duration_s:

@@ -4,6 +4,8 @@ says its default), no third-party banner, the packaged sweep specs, the version 
 the licence and the citation."""
 
 import argparse
+import csv
+import json
 import re
 import subprocess
 import sys
@@ -38,20 +40,100 @@ def test_the_extras_are_pyprojects():
     assert "dask[distributed]" in " ".join(optional["sweep"])
     # test includes every extra's packages (the tests cover them all)
     assert set(re.findall(r"bullet_swarm\[([\w,]+)\]", " ".join(optional["test"]))[0]
-               .split(",")) >= {"sweep", "viz", "rl", "docs", "fly"}
+               .split(",")) >= {"plots", "sweep", "viz", "rl", "docs", "fly"}
+    # all: every extra a user runs
+    assert set(re.findall(r"bullet_swarm\[([\w,]+)\]", " ".join(optional["all"]))[0]
+               .split(",")) == {"plots", "sweep", "viz", "rl", "fly"}
+    assert "matplotlib" not in core   # the PNG plots are the plots extra
 
 
 @pytest.mark.slow
 def test_the_core_runs_and_saves_without_any_extra(tmp_path):
+    """The API's saved run without any extra: everything but the PNG plots, and the one
+    line saying they were skipped, in the summary and once as a warning."""
     code = BLOCK.format(mods=EXTRA_MODULES) + textwrap.dedent("""
         import bullet_swarm as bs
         r = bs.simulate(bs.load("paper_motion_8", {"duration_s": 1.0}), out="run", video=False)
         print(sorted(p.name for p in r.out_dir.iterdir()))
+        print(r.summary["plots"], r.summary["plots_skipped"])
         assert all(sys.modules.get(m) is None for m in %r)
     """ % EXTRA_MODULES)
     proc = run_python(code, tmp_path)
     assert proc.returncode == 0, proc.stderr
-    assert "summary.json" in proc.stdout and "min_horizontal_distance.png" in proc.stdout
+    assert "summary.json" in proc.stdout and "trajectory.npz" in proc.stdout
+    assert ".png" not in proc.stdout
+    line = 'PNG plots skipped: the \'plots\' extra is not installed (no module matplotlib): ' \
+        'pip install "bullet_swarm[plots]"'
+    assert f"[] {line}" in proc.stdout and proc.stderr.count(line) == 1
+
+
+#: The line a command prints without the plots extra (bullet_swarm.extras.plots_skipped).
+PLOTS_SKIPPED = ('bullet_swarm: PNG plots skipped: the \'plots\' extra is not installed (no '
+                 'module matplotlib): pip install "bullet_swarm[plots]"')
+#: Run a command line's module as ``python -m`` does, with matplotlib unimportable.
+COMMAND = BLOCK.format(mods=["matplotlib"]) + textwrap.dedent("""
+    import runpy
+    sys.argv = ["bullet_swarm"] + {argv!r}
+    try:
+        runpy.run_module({module!r}, run_name="__main__")
+    finally:   # nothing of matplotlib was imported (the block stays in place)
+        assert [m for m in sys.modules if m.startswith("matplotlib")] == ["matplotlib"]
+        assert sys.modules["matplotlib"] is None
+""")
+
+
+@pytest.mark.slow
+def test_without_matplotlib_a_run_writes_everything_else_and_says_so_in_one_line(tmp_path):
+    """A run without the plots extra: video, trajectory, replay and summary written as
+    always, no PNG, exit 0, and one line on stderr saying the plots were skipped and the pip
+    command (the summary keeps it). Before the plots were an extra, the same run died of
+    the ImportError as its plots were drawn."""
+    proc = run_python(COMMAND.format(module="bullet_swarm.run", argv=[
+        "paper_motion_8", "--duration", "1", "--fps", "5", "--quiet", "--out", "run"]),
+        tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    run = tmp_path / "run"
+    names = {p.name for p in run.iterdir()}
+    assert {"video.mp4", "trajectory.npz", "replay.npz", "summary.json",
+            "scenario.json"} <= names and not any(n.endswith(".png") for n in names)
+    summary = json.loads((run / "summary.json").read_text())
+    assert summary["video"]["status"] == "ok" and summary["video"]["frames"] == 6
+    assert summary["ticks"] == 20 and summary["plots"] == []
+    assert f"bullet_swarm: {summary['plots_skipped']}" == PLOTS_SKIPPED
+    assert [line for line in proc.stderr.splitlines() if "plots" in line] == [PLOTS_SKIPPED]
+
+
+@pytest.mark.slow
+def test_without_matplotlib_a_comparison_writes_its_tables_and_runs_and_says_so_once(
+        tmp_path):
+    """compare without the plots extra: the table (Markdown and CSV), every method's run
+    folder with its video, no PNG anywhere, and the one line once for all of them."""
+    proc = run_python(COMMAND.format(module="bullet_swarm.compare", argv=[
+        "paper_motion_8", "--avoidance", "orca2d", "none", "--duration", "1", "--fps", "5",
+        "--quiet", "--out", "cmp"]), tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    cmp = tmp_path / "cmp"
+    with open(cmp / "comparison.csv") as fh:
+        rows = list(csv.DictReader(fh))
+    assert [r["avoidance"] for r in rows] == ["orca2d", "none"]
+    for method in ("orca2d", "none"):
+        summary = json.loads((cmp / method / "summary.json").read_text())
+        assert summary["avoidance"] == method and summary["video"]["status"] == "ok"
+        assert (cmp / method / "trajectory.npz").is_file()
+        assert f"| {method} |" in (cmp / "comparison.md").read_text()
+    assert list(cmp.rglob("*.png")) == []
+    assert [line for line in proc.stderr.splitlines() if "plots" in line] == [PLOTS_SKIPPED]
+
+
+def test_the_skipped_line_names_the_pip_command_and_is_none_when_installed(monkeypatch):
+    assert extras.plots_skipped() is None   # the test extra brings matplotlib
+    monkeypatch.setitem(sys.modules, "matplotlib", None)
+    line = extras.plots_skipped()
+    assert line is not None and "\n" not in line and line.startswith("PNG plots skipped")
+    assert line.endswith('pip install "bullet_swarm[plots]"') and "matplotlib" in line
+    with pytest.raises(SystemExit) as stop:    # the figure scripts' check
+        extras.require_or_exit("plots", "this figure")
+    assert str(stop.value).startswith("error: this figure needs the 'plots' extra")
 
 
 @pytest.mark.parametrize("extra", sorted(extras.EXTRAS))
@@ -204,3 +286,33 @@ def test_the_licence_is_the_declared_one():
     text = (REPO / "LICENSE").read_text()
     assert text.startswith("MIT License") and "WITHOUT WARRANTY OF ANY KIND" in text
     assert re.search(r"^license: MIT$", (REPO / "CITATION.cff").read_text(), re.M)
+
+
+@pytest.mark.slow
+def test_without_matplotlib_a_sweep_writes_its_tables_and_loses_no_earlier_plot(
+        tmp_path, monkeypatch):
+    """A sweep without the plots extra: its table and aggregates, no PNG (its runs are not
+    asked for theirs either), and the one line in its result (the command prints it); with
+    matplotlib the same folder gets its plots without running again, and a later collection
+    without it keeps them (nothing written is lost)."""
+    from bullet_swarm import sweep
+
+    base = tmp_path / "tiny.toml"
+    base.write_text('name = "tiny"\nduration_s = 1.0\n[agents]\ncount = 2\njitter_m = 0.01\n')
+    spec = {"name": "noplots", "scenarios": [str(base)], "seeds": 1, "run_plots": True,
+            "grid": {"mpc.N": [8, 12]}}
+    out = tmp_path / "sw"
+    with monkeypatch.context() as m:
+        m.setitem(sys.modules, "matplotlib", None)
+        first = sweep.run(spec, out, workers=1, progress=False)
+    assert first.ran == 2 and not first.failed and first.plots == []
+    assert f"bullet_swarm: {first.plots_skipped}" == PLOTS_SKIPPED
+    assert len(sweep.read_table(out)) == 2 and (out / "aggregate.md").is_file()
+    assert list(out.rglob("*.png")) == []
+    again = sweep.run(spec, out, workers=1, progress=False)
+    assert again.ran == 0 and again.plots_skipped is None and len(again.plots) == 3
+    with monkeypatch.context() as m:
+        m.setitem(sys.modules, "matplotlib", None)
+        third = sweep.run(spec, out, workers=1, progress=False)
+    assert third.ran == 0 and third.plots == [] and third.plots_skipped is not None
+    assert sorted(out.rglob("*.png")) == sorted(again.plots)

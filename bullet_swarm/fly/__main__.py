@@ -166,6 +166,8 @@ def _fly(args, sc) -> int:
         print(f"  deadlines missed  {f['deadlines_missed']} of {f['ticks']} ticks; state age "
               f"p95 {1000 * (f['state_age_p95_s'] or 0):.1f} ms")
         print(f"  outputs in {out_dir}")
+    if summary.get("plots_skipped"):
+        print(f"bullet_swarm: {summary['plots_skipped']}", file=sys.stderr)
     if flight.stopped_by is not None:
         return signals.exit_code(getattr(signal, flight.stopped_by))
     if flight.landed_early:

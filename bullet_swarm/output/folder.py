@@ -19,6 +19,10 @@ says what became of it (:class:`VideoRecorder`, :class:`~.render.video.VideoStat
 
 and ``"video_frames"`` repeats ``frames``. A failed video does not change the exit code of
 ``python -m bullet_swarm.run`` (0 for a finished run, 130 after Ctrl-C): read the status.
+
+The PNG plots need the ``plots`` extra (matplotlib). Without it the rest is written as
+always, ``"plots"`` is empty and ``"plots_skipped"`` holds the one line saying so and how to
+install them (:func:`bullet_swarm.extras.plots_skipped`), which the command lines print.
 """
 
 from __future__ import annotations
@@ -29,7 +33,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 
-from bullet_swarm import io
+from bullet_swarm import extras, io
 from bullet_swarm import scenario as scenario_mod
 from bullet_swarm.method.curves import sample_curve
 from bullet_swarm.method.solvers import for_swarm
@@ -375,8 +379,15 @@ def unwritten_line(out_dir: Path, summary: dict) -> str | None:
 def save_plots(sc, log: dict, out_dir: Path, summary: dict) -> None:
     """The run's PNG plots into ``out_dir`` (none for a log of fewer than two ticks), their
     names added to ``summary`` and ``summary.json`` written again (it was written before
-    them, so a plot that fails loses no figure)."""
+    them, so a plot that fails loses no figure). Without the ``plots`` extra: no plots, and
+    the summary's ``"plots_skipped"`` says so in one line naming the pip command."""
     if len(log["t_s"]) < 2:
+        return
+    skipped = extras.plots_skipped()
+    if skipped is not None:
+        summary["plots"] = []
+        summary["plots_skipped"] = skipped
+        write_json(out_dir / SUMMARY_FILE, summary)
         return
     from bullet_swarm.output.plots import plot_run
     written = plot_run(log, sample_curve(sc.curve, 0.0), out_dir, 2 * sc.footprint_radius_m)

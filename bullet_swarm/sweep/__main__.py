@@ -104,6 +104,8 @@ def _sweep(args) -> int:
         print(f"  aggregates: {result.folder / 'aggregate.md'} (and .csv)")
         for p in result.plots:
             print(f"  plot: {p}")
+    if result.plots_skipped:   # the sweep's plots and its runs' (run_plots)
+        print(f"bullet_swarm: {result.plots_skipped}", file=sys.stderr)
     if result.interrupted:
         if result.missing:
             print(f"bullet_swarm: {result.missing} runs not done; run the same command again "

@@ -40,11 +40,12 @@ SCRIPT_GUARD = ("bullet_swarm.sweep.run was called by a worker process as it sta
 class SweepResult:
     """What a sweep left: its ``folder``, the ``spec`` and its ``runs`` (plan order), the tidy
     ``table`` and the ``aggregate`` table (pandas DataFrames, also on disk), ``plots`` (the
-    files), ``failed`` (run key -> one-line error), ``ran`` (runs simulated by this call),
-    ``skipped`` (finished before it), ``interrupted`` (the stop signal's name, or None) and
-    ``timings`` (s: ``startup`` of the cluster, ``runs`` from the first task submitted to the
-    last result, ``shutdown`` of the cluster, ``collect``: table, aggregates and plots, and
-    ``total``)."""
+    files; none without the ``plots`` extra, and then ``plots_skipped`` is the one line
+    saying so, :func:`bullet_swarm.extras.plots_skipped`, else None), ``failed`` (run key
+    -> one-line error), ``ran`` (runs simulated by this call), ``skipped`` (finished
+    before it), ``interrupted`` (the stop signal's name, or None) and ``timings`` (s:
+    ``startup`` of the cluster, ``runs`` from the first task submitted to the last result,
+    ``shutdown`` of the cluster, ``collect``: table, aggregates and plots, and ``total``)."""
 
     folder: Path
     spec: SweepSpec
@@ -57,6 +58,7 @@ class SweepResult:
     skipped: int
     interrupted: str | None
     timings: dict
+    plots_skipped: str | None = None
 
     @property
     def done(self) -> int:
@@ -157,7 +159,8 @@ def _run(spec: SweepSpec, runs: list[Run], folder: store.SweepFolder, scheduler,
         timings["collect"] = time.perf_counter() - t1
     timings["total"] = time.perf_counter() - t0
     return SweepResult(folder.path, spec, runs, *result, failed=errors, ran=len(ran),
-                       skipped=skipped, interrupted=interrupted, timings=timings)
+                       skipped=skipped, interrupted=interrupted, timings=timings,
+                       plots_skipped=extras.plots_skipped())
 
 
 def _execute(todo: list[Run], spec: SweepSpec, folder: store.SweepFolder, scheduler, workers,
@@ -171,7 +174,10 @@ def _execute(todo: list[Run], spec: SweepSpec, folder: store.SweepFolder, schedu
 
     t0 = time.perf_counter()
     jobs = [{"key": r.key, "scenario": r.scenario, "source": r.source,
-             "folder": str(folder.path), "video": spec.video, "plots": spec.run_plots}
+             "folder": str(folder.path), "video": spec.video,
+             # without the plots extra here the workers (the same install, on one machine)
+             # are not asked: the sweep says so once, not each run
+             "plots": spec.run_plots and extras.plots_skipped() is None}
             for r in todo]
     unseen = False
     with engine.connect(scheduler, workers) as client:
@@ -216,12 +222,14 @@ def _import_collectors() -> None:
     """Import what writing the outputs needs (pandas, pyarrow, matplotlib: about 1.5 s) while
     the workers run, rather than after the last run, when the cluster's cores are idle."""
     with contextlib.suppress(Exception):  # the outputs import them again, and say what fails
-        import matplotlib
-        matplotlib.use("Agg")
-        import matplotlib.pyplot
         import pandas  # noqa: F401
         import pyarrow.parquet  # noqa: F401
         import scipy.special  # noqa: F401
+    if extras.plots_skipped() is None:
+        with contextlib.suppress(Exception):
+            import matplotlib
+            matplotlib.use("Agg")
+            import matplotlib.pyplot
 
 
 def _write_outputs(spec: SweepSpec, runs: list[Run], folder: store.SweepFolder,
@@ -237,7 +245,9 @@ def _write_outputs(spec: SweepSpec, runs: list[Run], folder: store.SweepFolder,
     agg = stats.aggregate(frame, by)
     stats.write(agg, by, f"Sweep {spec.name}" + (f": {spec.description}" if spec.description
                                                  else ""), folder.path)
-    written = []
+    written: list[Path] = []
+    if extras.plots_skipped() is not None:  # an earlier collection's plots are kept
+        return frame, agg, written
     x = plots.choose_x(frame, spec.swept_keys, spec.plot_x)
     if x is not None and not agg.empty:
         series = [k for k in by if k != x and (k != "scenario" or len(spec.scenarios) > 1)]

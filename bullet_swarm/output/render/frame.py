@@ -20,7 +20,7 @@ matrices (:mod:`.camera`), hidden where the depth buffer says something is in fr
 - the agents themselves when they are sprites (:meth:`FrameRenderer.draw_sprites`), with
   their depth, before the overlays that they may hide.
 
-Text is drawn with PIL (``ImageDraw``), which matplotlib already depends on.
+Text is drawn with PIL (``ImageDraw``), a core dependency.
 
 Speed (a frame costs tens of milliseconds on two cores, 8 or 1 024 agents, see
 ``bench/render_speed.py``): what does not move is computed once per camera (the ground and
