@@ -49,6 +49,7 @@ from bullet_swarm.models.quadrotor.params import CrazyflieParams
 from bullet_swarm.physics.downwash.params import DownwashParams
 from bullet_swarm.validation import flightlogs as fl
 from bullet_swarm.validation.probe import downwash_probe
+from bullet_swarm.validation.replay import replay_forces
 
 ROOT = Path(__file__).resolve().parents[1]
 CALIBRATION = {"calibration: swap_ss 2020-06-16": ["datacollection21_06_16_2020/swap_ss"]}
@@ -199,6 +200,9 @@ def main() -> None:
     parser.add_argument("--spreading", type=float, default=None,
                         help="the jet's spreading rate S to fit or evaluate (cone at 3.1 σ, "
                              "B = 5.8); default: params.py's")
+    parser.add_argument("--flown-seeds", type=int, default=2,
+                        help="seeds of the model as flown (the flights replayed), averaged; "
+                             "0: skip it")
     parser.add_argument("--out", type=Path, default=ROOT / "docs")
     parser.add_argument("--write-calibration", action="store_true",
                         help="write tests/data/downwash_calibration.json")
@@ -209,8 +213,10 @@ def main() -> None:
                  "aerorobotics/neural-swarm is expected)")
 
     groups = {**CALIBRATION, **HELD_OUT}
-    folder_samples = {f: fl.folder_samples(training / f, align=False)
-                      for fs in groups.values() for f in fs}
+    folder_tracks = {f: [fl.flight(paths, align=False) for paths in fl.flights_in(training / f)]
+                     for fs in groups.values() for f in fs}
+    folder_samples = {f: [fl.flight_forces(t) for t in tracks]
+                      for f, tracks in folder_tracks.items()}
     lags = [l * 1e3 for f in folder_samples if "swap" in f
             for paths in fl.flights_in(training / f)
             for l in fl.clock_lag_s([fl.decode(p) for p in paths])[1:]]
@@ -276,6 +282,9 @@ def main() -> None:
                                                     jet_decay_constant=5.8,
                                                     scatter_half_angle_deg=10.0), args.sim_s)
     grid = grids["zero"] + kappa * (grids["one"] - grids["zero"])
+    flown = (as_flown(folder_tracks, folder_samples,
+                      dataclasses.replace(base, rotor_inflow_gain=kappa), args.flown_seeds)
+             if args.flown_seeds > 0 else None)
 
     folder_bins = {f: bins(s) for f, s in folder_samples.items()}
     stacked = np.stack([np.where(b.samples >= MIN_SAMPLES, b.mean_N, np.nan)
@@ -309,7 +318,85 @@ def main() -> None:
     print("|---|" + "---:|" * len(GRID_DXY))
     for i, z in enumerate(GRID_DZ):
         print(f"| {z:.2f} | " + " | ".join(f"{v:+.4f}" for v in grid[i]) + " |")
+    if flown is not None:
+        print_as_flown(groups, folder_tracks, folder_samples, flown, grid, lo, hi, base)
     plot(results, folder_samples, groups, grid, grids["plate"], args.out)
+
+
+def as_flown(folder_tracks: dict[str, list[list[fl.DroneTrack]]],
+             folder_samples: dict[str, list[fl.PairSamples]], params: DownwashParams,
+             seeds: int) -> dict[str, list[list[fl.PairSamples]]]:
+    """The model as flown: every flight replayed (bullet_swarm.validation.replay), the force on
+    the lower drone at each of its samples; per folder, per seed, per flight."""
+    import time
+    names = list(folder_tracks)
+    flights = [tracks for f in names for tracks in folder_tracks[f]]
+    n = sum(len(f) for f in flights)
+    d = DownwashParams()
+    params = dataclasses.replace(params, max_particles=int(
+        1.5 * n * 4 * d.emission_rate_hz * d.lifetime_s))
+    out: dict[str, list[list[fl.PairSamples]]] = {f: [] for f in names}
+    for seed in range(seeds):
+        t0, c0 = time.perf_counter(), time.process_time()
+        forces = iter(replay_forces(flights, airframe=FLIGHT_AIRFRAME, params=params, seed=seed))
+        for f in names:
+            out[f].append([s.with_forces(next(forces)[s.lower, s.sample, 2])
+                           for s in folder_samples[f]])
+        print(f"as flown, seed {seed}: {len(flights)} flights, {n} drones replayed in "
+              f"{time.perf_counter() - t0:.0f} s wall, {time.process_time() - c0:.0f} s CPU")
+    return out
+
+
+def upper_speed(tracks: list[fl.DroneTrack], s: fl.PairSamples) -> np.ndarray:
+    """The upper drone's horizontal speed (k,) m/s at each sample: in still air its wake at
+    depth dz trails it by that speed times the wake's travel time to dz."""
+    v = np.stack([np.gradient(tr.pos_m[:, :2], tr.t_s, axis=0) for tr in tracks])
+    return np.linalg.norm(v[s.upper, s.sample], axis=1)
+
+
+#: Rows of the as-flown table: (Δz bin, Δxy bin) pairs shown, the goals' bins.
+FLOWN_DXY_BINS = (0, 1)
+
+
+def print_as_flown(groups, folder_tracks, folder_samples, flown, grid, lo, hi,
+                   params: DownwashParams) -> None:
+    """Per group and bin: measured, spread over folders, held-still model, as-flown model (the
+    mean over seeds; ± half the seeds' range), ratios, the upper drone's speed and its wake's
+    trail at the bin's depth."""
+    from bullet_swarm.wake_shape import time_to_travel
+    thrust = FLIGHT_AIRFRAME.mass_kg * 9.81
+    rho = params.air_density_kgpm3
+    v_i = np.sqrt(thrust / 4 / (2 * rho * np.pi * FLIGHT_AIRFRAME.prop_radius_m ** 2))
+    u0 = params.emit_speed_factor * v_i
+    core = params.jet_decay_constant * np.sqrt(thrust * 4 / (np.pi * rho)) / u0
+    print("\n## The model as flown (the flights replayed; held still: the probe's grid)")
+    for name, folders in groups.items():
+        samples = [s for f in folders for s in folder_samples[f]]
+        meas, held = fl.bin_forces(samples, DZ_EDGES, DXY_EDGES), fl.bin_forces(
+            modelled(samples, grid), DZ_EDGES, DXY_EDGES)
+        seeds = np.stack([fl.bin_forces([s for f in folders for s in flown[f][k]], DZ_EDGES,
+                                        DXY_EDGES).mean_N for k in range(len(flown[folders[0]]))])
+        speed = fl.bin_forces([s.with_forces(upper_speed(tr, s)) for f in folders
+                               for tr, s in zip(folder_tracks[f], folder_samples[f])],
+                              DZ_EDGES, DXY_EDGES)
+        print(f"\n### {name}\n")
+        print("| Δz (m) | Δxy (m) | samples | measured (N) | spread over folders (N) | held still "
+              "(N) | ratio | as flown (N) | ratio | upper's speed (m/s) | its trail (cm) |")
+        print("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+        for i in range(len(DZ_EDGES) - 1):
+            for j in FLOWN_DXY_BINS:
+                if meas.samples[i, j] < MIN_SAMPLES:
+                    continue
+                m, h = meas.mean_N[i, j], held.mean_N[i, j]
+                a, half = seeds[:, i, j].mean(), 0.5 * np.ptp(seeds[:, i, j])
+                mid = 0.5 * (DZ_EDGES[i] + DZ_EDGES[i + 1])
+                tau = float(time_to_travel(np.array(mid), u0, core, 2 * u0 * core))
+                spread = (f"{lo[i, j]:+.3f} … {hi[i, j]:+.3f}" if np.isfinite(lo[i, j])
+                          else "–")
+                print(f"| {DZ_EDGES[i]:.2f}–{DZ_EDGES[i + 1]:.2f} | {DXY_EDGES[j]:.2f}–"
+                      f"{DXY_EDGES[j + 1]:.2f} | {meas.samples[i, j]} | {m:+.4f} | {spread} | "
+                      f"{h:+.4f} | {h / m:.2f} | {a:+.4f} ± {half:.4f} | {a / m:.2f} | "
+                      f"{speed.mean_N[i, j]:.2f} | {100 * speed.mean_N[i, j] * tau:.1f} |")
 
 
 def plot(results, folder_samples, groups, grid, plate, out: Path) -> None:

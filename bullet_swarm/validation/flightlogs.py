@@ -236,11 +236,22 @@ def flight(paths: Sequence[str | Path], align: bool = True) -> list[DroneTrack]:
 @dataclass(frozen=True)
 class PairSamples:
     """Samples of a lower drone with one upper drone: offset of the upper drone, Δz (k,) and
-    Δxy (k,) m, and the lower drone's baseline-free F_a,z (k,) N."""
+    Δxy (k,) m, and the lower drone's baseline-free F_a,z (k,) N; from :func:`flight_forces`
+    also where each sample is in its flight (k,) each: the lower and the upper drone's
+    indices in the flight's tracks and the sample's index on their time grid (None
+    otherwise)."""
 
     dz_m: np.ndarray
     dxy_m: np.ndarray
     force_z_N: np.ndarray
+    lower: np.ndarray | None = None
+    upper: np.ndarray | None = None
+    sample: np.ndarray | None = None
+
+    def with_forces(self, force_z_N: np.ndarray) -> PairSamples:
+        """The same samples with another force (k,) N, e.g. a model's at each sample."""
+        return PairSamples(self.dz_m, self.dxy_m, np.asarray(force_z_N, float), self.lower,
+                           self.upper, self.sample)
 
 
 def flight_forces(tracks: Sequence[DroneTrack]) -> PairSamples:
@@ -250,7 +261,7 @@ def flight_forces(tracks: Sequence[DroneTrack]) -> PairSamples:
     dz = pos[None, :, :, 2] - pos[:, None, :, 2]                # [lower, upper, sample]
     dxy = np.linalg.norm(pos[None, :, :, :2] - pos[:, None, :, :2], axis=-1)
     above = (dz > 0.0) & (dxy < CLEAR_XY_M)                     # upper over lower, in range
-    out: tuple[list[np.ndarray], list[np.ndarray], list[np.ndarray]] = ([], [], [])
+    out: tuple[list[np.ndarray], ...] = ([], [], [], [], [], [])
     for lo, tr in enumerate(tracks):
         fz = tr.force_N[:, 2]
         free = ~above[lo].any(axis=0)
@@ -268,7 +279,11 @@ def flight_forces(tracks: Sequence[DroneTrack]) -> PairSamples:
             out[0].append(dz[lo, up][keep])
             out[1].append(dxy[lo, up][keep])
             out[2].append(fz[keep])
-    return PairSamples(*(np.concatenate(x) if x else np.zeros(0) for x in out))
+            out[3].append(np.full(int(keep.sum()), lo))
+            out[4].append(np.full(int(keep.sum()), up))
+            out[5].append(np.flatnonzero(keep))
+    dz_s, dxy_s, f_s, *where = (np.concatenate(x) if x else np.zeros(0) for x in out)
+    return PairSamples(dz_s, dxy_s, f_s, *(w.astype(np.int64) for w in where))
 
 
 def flights_in(folder: str | Path) -> list[list[Path]]:

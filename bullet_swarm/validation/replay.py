@@ -1,0 +1,144 @@
+"""The downwash model as flown: the particle system run on logged trajectories.
+
+The probe (probe.py) holds both drones still. In the flights (flightlogs.py) they move: a
+moving upper drone's wake at depth dz left it a travel time earlier, from where it was then,
+so below a drone flying at v it trails by about v·τ(dz) and is smeared along the path; a
+moving lower drone sweeps through it. Rather than a correction of the held-still force, the
+model itself is run on the flights: every drone of every flight is moved along its logged
+track, the particle system emits from where the drones are and strikes where they are, and
+the force on each drone is read at every logged sample.
+
+How: all flights in one world, each shifted :data:`FLIGHT_SPACING_M` along x from the last
+(their wakes never meet). Before every physics step each drone is put at its track's
+position at that instant (linear interpolation of the 100 Hz grid) with the track's velocity
+(its finite difference), level and at rest in rotation; its rotors are at hover thrust (the
+attitude loop's command for zero acceleration). The logged attitude and thrust are not
+replayed: the wake leaves along the vertical with the hover thrust. The air is still: the
+particles move in the world frame as emitted (they do not inherit the emitter's velocity, as
+the air a rotor accelerates starts at rest). The tracks are held at their first sample for
+:data:`WARMUP_S` first, so the wake is established when the first sample is read, and at
+their last once they end. The force of a sample is the particle system's force on the drone
+over the particle window around it (``update_period_steps``), interpolated to the
+sample's time.
+
+The particle system's own discretisation applies as in any run: each emission (every
+``emission_period_steps``) leaves from the pose at its start, with birth times spread over the
+period, so a drone moving at v sheds its wake from points up to v·period behind where it is
+(2.5 cm at 1.5 m/s with the defaults' 33 ms; params.py).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from bullet_swarm.validation.flightlogs import DroneTrack
+
+#: Distance along x between the flights' rooms (m): far beyond a wake's lateral reach.
+FLIGHT_SPACING_M = 12.0
+#: Seconds the tracks are held at their first sample before it is read (the wake reaches
+#: 2 m in 0.7 s; the flights' drones are within 0.8 m of each other).
+WARMUP_S = 0.6
+PHYSICS_HZ = 240.0
+
+
+class _Replay:
+    """A force source that puts every drone at its track's pose and velocity before every
+    physics step (it moves bodies and adds no force)."""
+
+    moves_bodies = True
+
+    def __init__(self, client: int, body_ids: Sequence[int], pos_m: np.ndarray,
+                 vel_mps: np.ndarray) -> None:
+        self.client, self.body_ids = client, list(body_ids)
+        self.pos_m, self.vel_mps = pos_m, vel_mps          # (steps, n, 3) each
+
+    def wrench(self, fleet, step_index: int, state) -> None:
+        from bullet_swarm.physics.bullet import pybullet as p
+        i = min(step_index, len(self.pos_m) - 1)
+        for bid, pos, vel in zip(self.body_ids, self.pos_m[i].tolist(), self.vel_mps[i].tolist()):
+            p.resetBasePositionAndOrientation(bid, pos, [0, 0, 0, 1], physicsClientId=self.client)
+            p.resetBaseVelocity(bid, vel, [0, 0, 0], physicsClientId=self.client)
+
+    def log_fields(self) -> dict:
+        return {}
+
+    def log_row(self) -> dict:
+        return {}
+
+
+def track_at(track: DroneTrack, t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Position (k, 3) m and velocity (k, 3) m/s of ``track`` at times ``t_s`` (k,) on its own
+    clock: linear interpolation, held at the ends (velocity zero there)."""
+    vel = np.gradient(track.pos_m, track.t_s, axis=0)
+    inside = (t_s >= track.t_s[0]) & (t_s <= track.t_s[-1])
+    pos = np.column_stack([np.interp(t_s, track.t_s, track.pos_m[:, k]) for k in range(3)])
+    v = np.column_stack([np.interp(t_s, track.t_s, vel[:, k]) for k in range(3)])
+    return pos, np.where(inside[:, None], v, 0.0)
+
+
+def replay_forces(flights: Sequence[Sequence[DroneTrack]], *, airframe="crazyflie21",
+                  params=None, seed: int = 0, warmup_s: float = WARMUP_S) -> list[np.ndarray]:
+    """The particle system's force (d, n, 3) N, world frame, z up, on each of a flight's d
+    drones at each of its n samples (its tracks' ``t_s``), for every flight of ``flights``
+    (each a list of tracks on one time grid), all replayed together (module docstring).
+
+    ``airframe``: every drone's (a name of ``agents.airframe`` or a CrazyflieParams);
+    ``params``: the DownwashParams (default: the defaults, the particle cap raised to hold
+    every drone's whole wake)."""
+    from bullet_swarm.models.quadrotor import QuadrotorFleet
+    from bullet_swarm.physics.downwash.params import DownwashParams
+    from bullet_swarm.physics.downwash.system import ParticleSystem
+    from bullet_swarm.physics.world import World, agent_colors
+    from bullet_swarm.validation.probe import _airframe
+
+    if not flights or any(not f for f in flights):
+        raise ValueError("flights: at least one flight, each with at least one track")
+    for f in flights:
+        if any(len(tr.t_s) != len(f[0].t_s) or not np.array_equal(tr.t_s, f[0].t_s) for tr in f):
+            raise ValueError("flights: the tracks of a flight must share one time grid")
+    frame = _airframe(airframe)
+    n = sum(len(f) for f in flights)
+    if params is None:
+        d = DownwashParams()
+        params = DownwashParams(max_particles=int(1.5 * n * 4 * d.emission_rate_hz
+                                                  * d.lifetime_s))
+    dt = 1.0 / PHYSICS_HZ
+    # a control tick of one particle window: the finest the forces are resolved, and every
+    # tick holds one whole window (its impulse is booked when it starts)
+    tick_steps = params.update_period_steps
+    longest = max(f[0].t_s[-1] - f[0].t_s[0] for f in flights)
+    ticks = int(np.ceil((warmup_s + longest) / (tick_steps * dt))) + 1
+    sim_t = np.arange(ticks * tick_steps) * dt                 # each physics step's start
+    pos = np.empty((len(sim_t), n, 3))
+    vel = np.empty_like(pos)
+    k = 0
+    for i, f in enumerate(flights):
+        shift = np.array([FLIGHT_SPACING_M * i, 0.0, 0.0])
+        for tr in f:
+            pos[:, k], vel[:, k] = track_at(tr, tr.t_s[0] - warmup_s + sim_t)
+            pos[:, k] += shift
+            k += 1
+    with World(physics_hz=PHYSICS_HZ) as world:
+        fleet = QuadrotorFleet(world, pos[0], agent_colors(n), [frame] * n)
+        fleet.add_force_source(_Replay(world.client, fleet.body_ids, pos, vel))
+        system = ParticleSystem(world, fleet, params, seed=seed)
+        fleet.add_force_source(system)
+        hover = np.zeros((n, 3))
+        force = np.empty((ticks, n, 3))
+        for j in range(ticks):
+            fleet.step(hover, tick_steps * dt)
+            impulse, _ = system.pop_tick_totals()
+            force[j] = impulse / (tick_steps * dt)
+    centre_t = (np.arange(ticks) + 0.5) * tick_steps * dt
+    out, k = [], 0
+    for f in flights:
+        tau = f[0].t_s - f[0].t_s[0] + warmup_s
+        per = np.empty((len(f), len(tau), 3))
+        for m in range(len(f)):
+            for c in range(3):
+                per[m, :, c] = np.interp(tau, centre_t, force[:, k + m, c])
+        out.append(per)
+        k += len(f)
+    return out
