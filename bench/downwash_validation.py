@@ -282,9 +282,10 @@ def main() -> None:
                                                     jet_decay_constant=5.8,
                                                     scatter_half_angle_deg=10.0), args.sim_s)
     grid = grids["zero"] + kappa * (grids["one"] - grids["zero"])
-    flown = (as_flown(folder_tracks, folder_samples,
-                      dataclasses.replace(base, rotor_inflow_gain=kappa), args.flown_seeds)
-             if args.flown_seeds > 0 else None)
+    flown = ({attitude: as_flown(folder_tracks, folder_samples,
+                                 dataclasses.replace(base, rotor_inflow_gain=kappa),
+                                 args.flown_seeds, attitude)
+              for attitude in (False, True)} if args.flown_seeds > 0 else None)
 
     folder_bins = {f: bins(s) for f, s in folder_samples.items()}
     stacked = np.stack([np.where(b.samples >= MIN_SAMPLES, b.mean_N, np.nan)
@@ -325,9 +326,10 @@ def main() -> None:
 
 def as_flown(folder_tracks: dict[str, list[list[fl.DroneTrack]]],
              folder_samples: dict[str, list[fl.PairSamples]], params: DownwashParams,
-             seeds: int) -> dict[str, list[list[fl.PairSamples]]]:
-    """The model as flown: every flight replayed (bullet_swarm.validation.replay), the force on
-    the lower drone at each of its samples; per folder, per seed, per flight."""
+             seeds: int, attitude: bool) -> dict[str, list[list[fl.PairSamples]]]:
+    """The model as flown: every flight replayed (bullet_swarm.validation.replay; level, or
+    tilted as logged with ``attitude``), the force on the lower drone at each of its samples;
+    per folder, per seed, per flight."""
     import time
     names = list(folder_tracks)
     flights = [tracks for f in names for tracks in folder_tracks[f]]
@@ -338,11 +340,13 @@ def as_flown(folder_tracks: dict[str, list[list[fl.DroneTrack]]],
     out: dict[str, list[list[fl.PairSamples]]] = {f: [] for f in names}
     for seed in range(seeds):
         t0, c0 = time.perf_counter(), time.process_time()
-        forces = iter(replay_forces(flights, airframe=FLIGHT_AIRFRAME, params=params, seed=seed))
+        forces = iter(replay_forces(flights, airframe=FLIGHT_AIRFRAME, params=params, seed=seed,
+                                    attitude=attitude))
         for f in names:
             out[f].append([s.with_forces(next(forces)[s.lower, s.sample, 2])
                            for s in folder_samples[f]])
-        print(f"as flown, seed {seed}: {len(flights)} flights, {n} drones replayed in "
+        print(f"as flown ({'tilted as logged' if attitude else 'level'}), seed {seed}: "
+              f"{len(flights)} flights, {n} drones replayed in "
               f"{time.perf_counter() - t0:.0f} s wall, {time.process_time() - c0:.0f} s CPU")
     return out
 
@@ -354,15 +358,23 @@ def upper_speed(tracks: list[fl.DroneTrack], s: fl.PairSamples) -> np.ndarray:
     return np.linalg.norm(v[s.upper, s.sample], axis=1)
 
 
+def upper_tilt_shift(tracks: list[fl.DroneTrack], s: fl.PairSamples) -> np.ndarray:
+    """How far aside (k,) m the upper drone's tilt points its jet at the lower drone's depth:
+    Δz·tan(tilt), the logged body axis."""
+    axis = np.stack([tr.axis for tr in tracks])[s.upper, s.sample]
+    return s.dz_m * np.linalg.norm(axis[:, :2], axis=1) / axis[:, 2]
+
+
 #: Rows of the as-flown table: (Δz bin, Δxy bin) pairs shown, the goals' bins.
 FLOWN_DXY_BINS = (0, 1)
 
 
 def print_as_flown(groups, folder_tracks, folder_samples, flown, grid, lo, hi,
                    params: DownwashParams) -> None:
-    """Per group and bin: measured, spread over folders, held-still model, as-flown model (the
-    mean over seeds; ± half the seeds' range), ratios, the upper drone's speed and its wake's
-    trail at the bin's depth."""
+    """Per group and bin: measured, spread over folders, held-still model, as-flown model
+    level and tilted as logged (the mean over seeds; ± half the seeds' range), ratios, the
+    upper drone's speed and its wake's trail at the bin's depth, and how far aside its tilt
+    points its jet there (means over the bin's samples)."""
     from bullet_swarm.wake_shape import time_to_travel
     thrust = FLIGHT_AIRFRAME.mass_kg * 9.81
     rho = params.air_density_kgpm3
@@ -374,29 +386,38 @@ def print_as_flown(groups, folder_tracks, folder_samples, flown, grid, lo, hi,
         samples = [s for f in folders for s in folder_samples[f]]
         meas, held = fl.bin_forces(samples, DZ_EDGES, DXY_EDGES), fl.bin_forces(
             modelled(samples, grid), DZ_EDGES, DXY_EDGES)
-        seeds = np.stack([fl.bin_forces([s for f in folders for s in flown[f][k]], DZ_EDGES,
-                                        DXY_EDGES).mean_N for k in range(len(flown[folders[0]]))])
-        speed = fl.bin_forces([s.with_forces(upper_speed(tr, s)) for f in folders
-                               for tr, s in zip(folder_tracks[f], folder_samples[f])],
-                              DZ_EDGES, DXY_EDGES)
+        variants = [np.stack([fl.bin_forces([s for f in folders for s in flown[att][f][k]],
+                                            DZ_EDGES, DXY_EDGES).mean_N
+                              for k in range(len(flown[att][folders[0]]))])
+                    for att in (False, True)]
+
+        def per_sample(quantity, folders=folders):
+            return fl.bin_forces([s.with_forces(quantity(tr, s)) for f in folders
+                                  for tr, s in zip(folder_tracks[f], folder_samples[f])],
+                                 DZ_EDGES, DXY_EDGES).mean_N
+
+        speed, shift = per_sample(upper_speed), per_sample(upper_tilt_shift)
         print(f"\n### {name}\n")
         print("| Δz (m) | Δxy (m) | samples | measured (N) | spread over folders (N) | held still "
-              "(N) | ratio | as flown (N) | ratio | upper's speed (m/s) | its trail (cm) |")
-        print("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+              "(N) | ratio | as flown, level (N) | ratio | as flown, tilted (N) | ratio "
+              "| upper's speed (m/s) | its trail (cm) | its tilt's shift (cm) |")
+        print("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
         for i in range(len(DZ_EDGES) - 1):
             for j in FLOWN_DXY_BINS:
                 if meas.samples[i, j] < MIN_SAMPLES:
                     continue
                 m, h = meas.mean_N[i, j], held.mean_N[i, j]
-                a, half = seeds[:, i, j].mean(), 0.5 * np.ptp(seeds[:, i, j])
+                flown_cells = " | ".join(
+                    f"{v[:, i, j].mean():+.4f} ± {0.5 * np.ptp(v[:, i, j]):.4f} | "
+                    f"{v[:, i, j].mean() / m:.2f}" for v in variants)
                 mid = 0.5 * (DZ_EDGES[i] + DZ_EDGES[i + 1])
                 tau = float(time_to_travel(np.array(mid), u0, core, 2 * u0 * core))
                 spread = (f"{lo[i, j]:+.3f} … {hi[i, j]:+.3f}" if np.isfinite(lo[i, j])
                           else "–")
                 print(f"| {DZ_EDGES[i]:.2f}–{DZ_EDGES[i + 1]:.2f} | {DXY_EDGES[j]:.2f}–"
                       f"{DXY_EDGES[j + 1]:.2f} | {meas.samples[i, j]} | {m:+.4f} | {spread} | "
-                      f"{h:+.4f} | {h / m:.2f} | {a:+.4f} ± {half:.4f} | {a / m:.2f} | "
-                      f"{speed.mean_N[i, j]:.2f} | {100 * speed.mean_N[i, j] * tau:.1f} |")
+                      f"{h:+.4f} | {h / m:.2f} | {flown_cells} | {speed[i, j]:.2f} | "
+                      f"{100 * speed[i, j] * tau:.1f} | {100 * shift[i, j]:.1f} |")
 
 
 def plot(results, folder_samples, groups, grid, plate, out: Path) -> None:

@@ -13,9 +13,13 @@ start, with birth times spread over it, so the wake also lags by v·δ, δ unifo
 the drones' poses at its start, so a particle that crosses the lower rotors δ' into the window
 meets the drone v·δ' behind where it then is, δ' uniform on [0, W]. The replayed force must
 equal the held-still probe's averaged over the lateral offsets v·(τ(dz) + δ − δ') (measured
-−19.5 against −20.4 mN). Held still with no offset (the comparison the bench made before the
-flights were replayed: −54 mN) and twice the travel time (a wake half as fast: −1.7 mN) must
-both fail it; at v = 0 the replay is the held-still probe.
+within 5 %: −19.5 to −20.8 against −20.3 mN). Held still with no offset (the comparison the
+bench made before the flights were replayed: −54 mN) and twice the travel time (a wake half
+as fast: −1.7 mN) must both fail it; at v = 0 the replay is the held-still probe.
+
+An upper drone tilted by θ (the logged attitude, replayed) sheds its jets along its axis: at
+depth dz they are centred dz·tan θ aside, so a drone right below it feels what a drone that
+far aside of a level one does; level, it would feel the axis's push (which must fail).
 """
 
 from __future__ import annotations
@@ -30,7 +34,8 @@ import bullet_swarm
 from bullet_swarm.models.quadrotor.params import CrazyflieParams
 from bullet_swarm.physics.downwash.params import DownwashParams
 from bullet_swarm.validation.flightlogs import DroneTrack
-from bullet_swarm.validation.replay import replay_forces, track_at
+from bullet_swarm.rotations import quat_to_rotmat, tilt_rad
+from bullet_swarm.validation.replay import replay_forces, tilt_quaternion, track_at
 
 FRAME = dataclasses.replace(CrazyflieParams(), name="crazyflie21_32g", mass_kg=0.032)
 DZ_M = 0.5
@@ -56,12 +61,18 @@ def travel_time_s(depth_m: float) -> float:
     return core / u0 + (depth_m ** 2 - core ** 2) / (2 * u0 * core)
 
 
-def pair(speed_mps: float) -> list[DroneTrack]:
+TILT_DEG = 10.0
+
+
+def pair(speed_mps: float, tilt_deg: float = 0.0) -> list[DroneTrack]:
+    """Two drones dz apart flying at ``speed_mps`` along x, the upper tilted about y."""
     t = np.arange(1.0, 1.0 + DURATION_S, 0.01)
     x = speed_mps * (t - t[0])
     up = np.column_stack([x, np.zeros_like(t), np.full_like(t, HEIGHT_M)])
     low = up - [0.0, 0.0, DZ_M]
-    return [DroneTrack("upper", t, up, np.zeros_like(up)),
+    tilt = math.radians(tilt_deg)
+    axis = np.tile([math.sin(tilt), 0.0, math.cos(tilt)], (len(t), 1))
+    return [DroneTrack("upper", t, up, np.zeros_like(up), axis),
             DroneTrack("lower", t, low, np.zeros_like(low))]
 
 
@@ -69,7 +80,7 @@ def pair(speed_mps: float) -> list[DroneTrack]:
 def forces():
     """Mean vertical force on the lower drone: replayed at rest and moving, and held still at
     no offset, at v·τ and at 2·v·τ aside."""
-    flights = [pair(0.0), pair(SPEED_MPS)]
+    flights = [pair(0.0), pair(SPEED_MPS), pair(0.0, TILT_DEG)]
     replayed = replay_forces(flights, airframe=FRAME)
     t = flights[0][0].t_s
     later = t >= t[0] + SKIP_S
@@ -79,13 +90,15 @@ def forces():
     lag_s = (emit_s[:, None] - window_s[None, :]).ravel()         # δ − δ', 6 points
     tau = travel_time_s(DZ_M)
     trail, twice = SPEED_MPS * (tau + lag_s), SPEED_MPS * (2 * tau + lag_s)
-    offsets = [[0.0, 0.0, -DZ_M]] + [[x, 0.0, -DZ_M] for x in (*trail, *twice)]
+    aside = DZ_M * math.tan(math.radians(TILT_DEG))
+    offsets = [[0.0, 0.0, -DZ_M]] + [[x, 0.0, -DZ_M] for x in (*trail, *twice, aside)]
     held = bullet_swarm.downwash_probe(offsets, upper=FRAME, lower=FRAME,
                                        duration_s=DURATION_S - SKIP_S)[:, 2]
     k = len(lag_s)
     return {"rest": replayed[0][1, later, 2].mean(), "moving": replayed[1][1, later, 2].mean(),
             "held": held[0], "held_trail": held[1:1 + k].mean(),
-            "held_twice": held[1 + k:].mean(), "trail_m": trail.mean()}
+            "held_twice": held[1 + k:-1].mean(), "trail_m": trail.mean(),
+            "tilted": replayed[2][1, later, 2].mean(), "held_aside": held[-1]}
 
 
 def test_the_trail_is_what_the_test_resolves(forces):
@@ -107,9 +120,23 @@ def test_a_moving_pair_feels_the_wake_trailing_by_its_travel_time(forces):
     assert forces["moving"] != pytest.approx(forces["held_twice"], rel=TOLERANCE), forces
 
 
+def test_a_tilted_drone_sheds_its_wake_along_its_axis(forces):
+    assert forces["tilted"] == pytest.approx(forces["held_aside"], rel=TOLERANCE), forces
+    assert forces["tilted"] != pytest.approx(forces["held"], rel=TOLERANCE), forces
+
+
+def test_tilt_quaternion_takes_the_vertical_to_the_axis():
+    axis = np.array([[0.0, 0.0, 1.0], [math.sin(0.3), 0.0, math.cos(0.3)], [0.1, -0.2, 0.97]])
+    axis /= np.linalg.norm(axis, axis=1, keepdims=True)
+    rot = quat_to_rotmat(tilt_quaternion(axis))
+    assert rot[:, :, 2] == pytest.approx(axis)
+    assert tilt_rad(rot) == pytest.approx(np.arccos(axis[:, 2]))
+
+
 def test_a_track_is_held_at_its_ends():
     tr = pair(SPEED_MPS)[0]
-    pos, vel = track_at(tr, np.array([0.0, tr.t_s[0], 2.0, tr.t_s[-1] + 1.0]))
+    pos, vel, axis = track_at(tr, np.array([0.0, tr.t_s[0], 2.0, tr.t_s[-1] + 1.0]))
+    assert np.all(axis == [0.0, 0.0, 1.0])                 # level unless asked
     assert pos[0] == pytest.approx(tr.pos_m[0]) and np.all(vel[0] == 0.0)
     assert pos[2, 0] == pytest.approx(SPEED_MPS * (2.0 - tr.t_s[0]))
     assert vel[2, 0] == pytest.approx(SPEED_MPS)

@@ -167,12 +167,14 @@ def motor_lag(thrust: np.ndarray, factor: float = MOTOR_LAG_FACTOR) -> np.ndarra
 
 @dataclass(frozen=True)
 class DroneTrack:
-    """One drone's flight on the common grid: time (n,) s, position (n, 3) m, F_a (n, 3) N."""
+    """One drone's flight on the common grid: time (n,) s, position (n, 3) m, F_a (n, 3) N,
+    and its body z axis (n, 3), world frame (the thrust's direction; None: not known)."""
 
     name: str
     t_s: np.ndarray
     pos_m: np.ndarray
     force_N: np.ndarray
+    axis: np.ndarray | None = None
 
 
 def drone_track(log: dict[str, np.ndarray], name: str, t_grid_s: np.ndarray,
@@ -195,7 +197,7 @@ def drone_track(log: dict[str, np.ndarray], name: str, t_grid_s: np.ndarray,
     f = thrust_N(pwm, log["pm.vbatMV"] / 1000.0)
     f = motor_lag(on_grid(f))
     force = mass_kg * acc - f[:, None] * axis
-    return DroneTrack(name, t_grid_s, pos, force)
+    return DroneTrack(name, t_grid_s, pos, force, axis)
 
 
 def clock_lag_s(logs: Sequence[dict[str, np.ndarray]], max_lag_s: float = 0.3) -> list[float]:

@@ -11,9 +11,11 @@ the force on each drone is read at every logged sample.
 How: all flights in one world, each shifted :data:`FLIGHT_SPACING_M` along x from the last
 (their wakes never meet). Before every physics step each drone is put at its track's
 position at that instant (linear interpolation of the 100 Hz grid) with the track's velocity
-(its finite difference), level and at rest in rotation; its rotors are at hover thrust (the
-attitude loop's command for zero acceleration). The logged attitude and thrust are not
-replayed: the wake leaves along the vertical with the hover thrust. The air is still: the
+(its finite difference) and, with ``attitude``, the track's tilt (its body z axis as logged,
+no yaw), at rest in rotation; the attitude loop is commanded the horizontal acceleration that
+tilts the thrust so (g·tan of the tilt), so its rotors hold the weight's vertical share, as
+flown, and their jets leave along the logged axis. Without ``attitude`` the drones are level
+at hover thrust. The logged thrust itself is not replayed. The air is still: the
 particles move in the world frame as emitted (they do not inherit the emitter's velocity, as
 the air a rotor accelerates starts at rest). The tracks are held at their first sample for
 :data:`WARMUP_S` first, so the wake is established when the first sample is read, and at
@@ -33,6 +35,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from bullet_swarm.constants import GRAVITY_MPS2
 from bullet_swarm.validation.flightlogs import DroneTrack
 
 #: Distance along x between the flights' rooms (m): far beyond a wake's lateral reach.
@@ -50,15 +53,17 @@ class _Replay:
     moves_bodies = True
 
     def __init__(self, client: int, body_ids: Sequence[int], pos_m: np.ndarray,
-                 vel_mps: np.ndarray) -> None:
+                 vel_mps: np.ndarray, quat_xyzw: np.ndarray) -> None:
         self.client, self.body_ids = client, list(body_ids)
         self.pos_m, self.vel_mps = pos_m, vel_mps          # (steps, n, 3) each
+        self.quat_xyzw = quat_xyzw                         # (steps, n, 4)
 
     def wrench(self, fleet, step_index: int, state) -> None:
         from bullet_swarm.physics.bullet import pybullet as p
         i = min(step_index, len(self.pos_m) - 1)
-        for bid, pos, vel in zip(self.body_ids, self.pos_m[i].tolist(), self.vel_mps[i].tolist()):
-            p.resetBasePositionAndOrientation(bid, pos, [0, 0, 0, 1], physicsClientId=self.client)
+        for bid, pos, vel, q in zip(self.body_ids, self.pos_m[i].tolist(),
+                                    self.vel_mps[i].tolist(), self.quat_xyzw[i].tolist()):
+            p.resetBasePositionAndOrientation(bid, pos, q, physicsClientId=self.client)
             p.resetBaseVelocity(bid, vel, [0, 0, 0], physicsClientId=self.client)
 
     def log_fields(self) -> dict:
@@ -68,25 +73,44 @@ class _Replay:
         return {}
 
 
-def track_at(track: DroneTrack, t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Position (k, 3) m and velocity (k, 3) m/s of ``track`` at times ``t_s`` (k,) on its own
-    clock: linear interpolation, held at the ends (velocity zero there)."""
+def track_at(track: DroneTrack, t_s: np.ndarray, attitude: bool = False
+             ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Position (k, 3) m, velocity (k, 3) m/s and body z axis (k, 3) of ``track`` at times
+    ``t_s`` (k,) on its own clock: linear interpolation, held at the ends (velocity zero
+    there). The axis is the track's with ``attitude`` (and a track that has one), else
+    vertical."""
     vel = np.gradient(track.pos_m, track.t_s, axis=0)
     inside = (t_s >= track.t_s[0]) & (t_s <= track.t_s[-1])
-    pos = np.column_stack([np.interp(t_s, track.t_s, track.pos_m[:, k]) for k in range(3)])
-    v = np.column_stack([np.interp(t_s, track.t_s, vel[:, k]) for k in range(3)])
-    return pos, np.where(inside[:, None], v, 0.0)
+
+    def at(x):
+        return np.column_stack([np.interp(t_s, track.t_s, x[:, k]) for k in range(3)])
+
+    axis = np.tile([0.0, 0.0, 1.0], (len(t_s), 1))
+    if attitude and track.axis is not None:
+        axis = at(track.axis)
+        axis /= np.linalg.norm(axis, axis=1, keepdims=True)
+    return at(track.pos_m), np.where(inside[:, None], at(vel), 0.0), axis
+
+
+def tilt_quaternion(axis: np.ndarray) -> np.ndarray:
+    """The rotation (…, 4) x, y, z, w that takes the vertical to the unit ``axis`` (…, 3) by
+    the shortest way (no yaw about it): half-angle form of e3 × b, 1 + e3·b."""
+    q = np.stack([-axis[..., 1], axis[..., 0], np.zeros(axis.shape[:-1]), 1.0 + axis[..., 2]],
+                 axis=-1)
+    return q / np.linalg.norm(q, axis=-1, keepdims=True)
 
 
 def replay_forces(flights: Sequence[Sequence[DroneTrack]], *, airframe="crazyflie21",
-                  params=None, seed: int = 0, warmup_s: float = WARMUP_S) -> list[np.ndarray]:
+                  params=None, seed: int = 0, warmup_s: float = WARMUP_S,
+                  attitude: bool = True) -> list[np.ndarray]:
     """The particle system's force (d, n, 3) N, world frame, z up, on each of a flight's d
     drones at each of its n samples (its tracks' ``t_s``), for every flight of ``flights``
     (each a list of tracks on one time grid), all replayed together (module docstring).
 
     ``airframe``: every drone's (a name of ``agents.airframe`` or a CrazyflieParams);
     ``params``: the DownwashParams (default: the defaults, the particle cap raised to hold
-    every drone's whole wake)."""
+    every drone's whole wake); ``attitude``: tilt the drones as their tracks' axes (else
+    level)."""
     from bullet_swarm.models.quadrotor import QuadrotorFleet
     from bullet_swarm.physics.downwash.params import DownwashParams
     from bullet_swarm.physics.downwash.system import ParticleSystem
@@ -112,23 +136,27 @@ def replay_forces(flights: Sequence[Sequence[DroneTrack]], *, airframe="crazyfli
     ticks = int(np.ceil((warmup_s + longest) / (tick_steps * dt))) + 1
     sim_t = np.arange(ticks * tick_steps) * dt                 # each physics step's start
     pos = np.empty((len(sim_t), n, 3))
-    vel = np.empty_like(pos)
+    vel, axis = np.empty_like(pos), np.empty_like(pos)
     k = 0
     for i, f in enumerate(flights):
         shift = np.array([FLIGHT_SPACING_M * i, 0.0, 0.0])
         for tr in f:
-            pos[:, k], vel[:, k] = track_at(tr, tr.t_s[0] - warmup_s + sim_t)
+            pos[:, k], vel[:, k], axis[:, k] = track_at(tr, tr.t_s[0] - warmup_s + sim_t,
+                                                        attitude)
             pos[:, k] += shift
             k += 1
+    # the horizontal acceleration whose thrust vector m·(a + g·ẑ) lies along the axis
+    tilt_cmd = GRAVITY_MPS2 * axis / axis[..., 2:3]
+    tilt_cmd[..., 2] = 0.0
     with World(physics_hz=PHYSICS_HZ) as world:
         fleet = QuadrotorFleet(world, pos[0], agent_colors(n), [frame] * n)
-        fleet.add_force_source(_Replay(world.client, fleet.body_ids, pos, vel))
+        fleet.add_force_source(_Replay(world.client, fleet.body_ids, pos, vel,
+                                       tilt_quaternion(axis)))
         system = ParticleSystem(world, fleet, params, seed=seed)
         fleet.add_force_source(system)
-        hover = np.zeros((n, 3))
         force = np.empty((ticks, n, 3))
         for j in range(ticks):
-            fleet.step(hover, tick_steps * dt)
+            fleet.step(tilt_cmd[j * tick_steps], tick_steps * dt)
             impulse, _ = system.pop_tick_totals()
             force[j] = impulse / (tick_steps * dt)
     centre_t = (np.arange(ticks) + 0.5) * tick_steps * dt
