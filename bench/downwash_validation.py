@@ -26,6 +26,11 @@ spreading rate S (B kept at 5.8 or tied to S by the jet's momentum flux) and kee
 ``--fit`` the defaults (params.py) are evaluated. ``--speed-profile`` does all of it with the
 particles at the self-similar jet's speed at their angle (params.speed_profile).
 
+The model as flown (bullet_swarm.validation.replay): every flight replayed, its drones moved
+along their logged tracks, level or tilted as logged, the particle system's force on the lower
+drone at each of its samples, binned as the measurement (``--flown-seeds`` seeds of each; 0
+skips it). It uses the evaluated κ and S: nothing is refitted on it.
+
 Prints the tables of docs/validation.md and writes its two figures.
 
     .venv/bin/python bench/downwash_validation.py --logs /path/to/neural-swarm [--fit [--scan]]

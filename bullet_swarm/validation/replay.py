@@ -145,8 +145,9 @@ def replay_forces(flights: Sequence[Sequence[DroneTrack]], *, airframe="crazyfli
                                                         attitude)
             pos[:, k] += shift
             k += 1
-    # the horizontal acceleration whose thrust vector m·(a + g·ẑ) lies along the axis
-    tilt_cmd = GRAVITY_MPS2 * axis / axis[..., 2:3]
+    # the horizontal acceleration whose thrust vector m·(a + g·ẑ) lies along the axis (a
+    # glitch of the log past 60° of tilt is commanded as 60°; the attitude loop limits it)
+    tilt_cmd = GRAVITY_MPS2 * axis / np.maximum(axis[..., 2:3], 0.5)
     tilt_cmd[..., 2] = 0.0
     with World(physics_hz=PHYSICS_HZ) as world:
         fleet = QuadrotorFleet(world, pos[0], agent_colors(n), [frame] * n)
