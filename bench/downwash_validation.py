@@ -324,9 +324,9 @@ def main() -> None:
     print("|---|" + "---:|" * len(GRID_DXY))
     for i, z in enumerate(GRID_DZ):
         print(f"| {z:.2f} | " + " | ".join(f"{v:+.4f}" for v in grid[i]) + " |")
-    if flown is not None:
-        print_as_flown(groups, folder_tracks, folder_samples, flown, grid, lo, hi, base)
-    plot(results, folder_samples, groups, grid, grids["plate"], args.out)
+    tilted = (print_as_flown(groups, folder_tracks, folder_samples, flown, grid, lo, hi, base)
+              if flown is not None else {})
+    plot(results, folder_samples, groups, grid, grids["plate"], args.out, tilted)
 
 
 def as_flown(folder_tracks: dict[str, list[list[fl.DroneTrack]]],
@@ -375,11 +375,12 @@ FLOWN_DXY_BINS = (0, 1)
 
 
 def print_as_flown(groups, folder_tracks, folder_samples, flown, grid, lo, hi,
-                   params: DownwashParams) -> None:
+                   params: DownwashParams) -> dict[str, np.ndarray]:
     """Per group and bin: measured, spread over folders, held-still model, as-flown model
     level and tilted as logged (the mean over seeds; ± half the seeds' range), ratios, the
     upper drone's speed and its wake's trail at the bin's depth, and how far aside its tilt
-    points its jet there (means over the bin's samples)."""
+    points its jet there (means over the bin's samples). Returns each group's as-flown bin
+    means, tilted as logged (the mean over seeds), for the figure."""
     from bullet_swarm.wake_shape import time_to_travel
     thrust = FLIGHT_AIRFRAME.mass_kg * 9.81
     rho = params.air_density_kgpm3
@@ -387,6 +388,7 @@ def print_as_flown(groups, folder_tracks, folder_samples, flown, grid, lo, hi,
     u0 = params.emit_speed_factor * v_i
     core = params.jet_decay_constant * np.sqrt(thrust * 4 / (np.pi * rho)) / u0
     print("\n## The model as flown (the flights replayed; held still: the probe's grid)")
+    tilted = {}
     for name, folders in groups.items():
         samples = [s for f in folders for s in folder_samples[f]]
         meas, held = fl.bin_forces(samples, DZ_EDGES, DXY_EDGES), fl.bin_forces(
@@ -402,6 +404,7 @@ def print_as_flown(groups, folder_tracks, folder_samples, flown, grid, lo, hi,
                                  DZ_EDGES, DXY_EDGES).mean_N
 
         speed, shift = per_sample(upper_speed), per_sample(upper_tilt_shift)
+        tilted[name] = variants[1].mean(axis=0)
         print(f"\n### {name}\n")
         print("| Δz (m) | Δxy (m) | samples | measured (N) | spread over folders (N) | held still "
               "(N) | ratio | as flown, level (N) | ratio | as flown, tilted (N) | ratio "
@@ -425,7 +428,8 @@ def print_as_flown(groups, folder_tracks, folder_samples, flown, grid, lo, hi,
                       f"{100 * speed[i, j] * tau:.1f} | {100 * shift[i, j]:.1f} |")
 
 
-def plot(results, folder_samples, groups, grid, plate, out: Path) -> None:
+def plot(results, folder_samples, groups, grid, plate, out: Path,
+         tilted: dict[str, np.ndarray]) -> None:
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -438,12 +442,16 @@ def plot(results, folder_samples, groups, grid, plate, out: Path) -> None:
             axes[j].plot(centre[ok], -meas.mean_N[ok, j], style, color=f"C{k}",
                          label=f"measured, {name}")
             axes[j].plot(centre[ok], -mod.mean_N[ok, j], "-", color=f"C{k}", lw=1.2)
+            if name in tilted:
+                axes[j].plot(centre[ok], -tilted[name][ok, j], "--", color=f"C{k}", lw=1.0)
     for j, title in enumerate(("on axis (Δxy < 5 cm)", "5–10 cm off axis")):
         axes[j].plot(GRID_DZ, -plate[:, 2 * j], ":", color="k", label="earlier model "
                      f"(plate, S = 0.094), Δxy = {0.05 * j:.2f} m")
         axes[j].set_xlabel("upper drone above the lower, Δz (m)")
         axes[j].set_ylabel("downward interaction force on the lower drone (N)")
-        axes[j].set_title(f"{title}; lines: the model binned like the flights")
+        axes[j].set_title(f"{title}; lines: the model binned like the flights"
+                          + (" (solid: held still, dashed: as flown)" if tilted else ""),
+                          fontsize=9)
         axes[j].set_ylim(0, 0.25 if j == 0 else 0.15)
         axes[j].grid(alpha=0.3)
     axes[0].legend(fontsize=7)
