@@ -1,6 +1,7 @@
 """Benchmark: the methods' stalls along the curve, and the 1 m/s crosswind, flown compensated.
 
     python bench/method_stalls.py [--seeds 2] [--seconds 30] [--scenarios ...]
+        [--methods ...] [--loops ...] [--head-on ...] [--set KEY=VALUE ...]
         [--csv docs/results/method_stalls_wind.csv]
 
 Each scenario (downwash_pair, windy_pair, windy_pair in a 1 m/s crosswind across the curve's
@@ -10,8 +11,11 @@ separation) flown by orca2d, orca3d and ``wake``, through the paper's loop and c
 (``avoidance.head_on``, for orca3d and wake), seeds 0 .. K-1, particles on. Prints one row per
 run: the longest stall along the curve (``progress_stall_max_s``), p95 path error, the worst
 altitude loss under downwash and over the whole run, the downward impulse and the vertical
-overlap; ``--csv`` writes them. docs/method.md §3.6 ("Stalls and a crosswind") has the
-figures.
+overlap; ``--csv`` writes them. ``--methods``, ``--loops`` and ``--head-on`` pick a subset;
+``--set`` adds overrides to every run, e.g. the results page's family of a seed
+(``agents.jitter_m=0.003 field.v_r_spread=0.1 agents.s_spread_rad=0.015`` for
+downwash_pair: docs/make_results.py). docs/method.md §3.6 ("Stalls and a crosswind", "Head-on
+meetings") has the figures.
 """
 
 from __future__ import annotations
@@ -20,6 +24,8 @@ import argparse
 import csv
 import sys
 from pathlib import Path
+
+from ab_speed import set_pair
 
 import bullet_swarm as bs
 from bullet_swarm.sim.loop import simulate
@@ -41,11 +47,13 @@ KEYS = ("progress_stall_max_s", "path_error_p95_m", "downwash_altitude_loss_max_
         "altitude_loss_run_max_m", "downwash_impulse_total_Ns", "vertical_overlap_time_s")
 
 
-def one(name: str, method: str, loop: str, head_on: str, seed: int, seconds: float) -> dict:
+def one(name: str, method: str, loop: str, head_on: str, seed: int, seconds: float,
+        extra: dict | None = None) -> dict:
     scenario, changes = SCENARIOS[name]
     sc = bs.load(scenario).with_overrides({
         **changes, **LOOPS[loop], "downwash.enabled": True, "duration_s": seconds,
-        "seed": seed, "avoidance.method": method, "avoidance.head_on": head_on})
+        "seed": seed, "avoidance.method": method, "avoidance.head_on": head_on,
+        **(extra or {})})
     s = simulate(sc, progress=False).summary
     return {"scenario": name, "method": method, "loop": loop, "head_on": head_on,
             "seed": seed, **{k: s.get(k) for k in KEYS}}
@@ -56,15 +64,23 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, default=2)
     ap.add_argument("--seconds", type=float, default=30.0)
     ap.add_argument("--scenarios", nargs="+", default=list(SCENARIOS), choices=list(SCENARIOS))
+    ap.add_argument("--methods", nargs="+", default=["orca2d", "orca3d", "wake"],
+                    choices=["orca2d", "orca3d", "wake"])
+    ap.add_argument("--loops", nargs="+", default=list(LOOPS), choices=list(LOOPS))
+    ap.add_argument("--head-on", nargs="+", default=["none", "priority"],
+                    choices=["none", "priority"], help="orca3d's and wake's (orca2d: none)")
+    ap.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE",
+                    help="overrides of every run")
     ap.add_argument("--csv", type=Path, default=None)
     args = ap.parse_args()
+    extra = dict(set_pair(item) for item in args.set)
     rows = []
     for name in args.scenarios:
-        for method in ("orca2d", "orca3d", "wake"):
-            for loop in LOOPS:
-                for head_on in (("none",) if method == "orca2d" else ("none", "priority")):
+        for method in args.methods:
+            for loop in args.loops:
+                for head_on in (("none",) if method == "orca2d" else args.head_on):
                     for seed in range(args.seeds):
-                        r = one(name, method, loop, head_on, seed, args.seconds)
+                        r = one(name, method, loop, head_on, seed, args.seconds, extra)
                         rows.append(r)
                         print("  ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}"
                                         for k, v in r.items()), flush=True)

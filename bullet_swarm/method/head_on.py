@@ -17,6 +17,17 @@ import numpy as np
 if TYPE_CHECKING:  # the methods (avoidance.py) import this module
     from bullet_swarm.method.avoidance import NeighbourView
 
+#: A pair no farther apart than (1 + this) x the bodies' clearance is in contact: its rows
+#: hold it there (the spheres' pair stood 0.300-0.321 m apart at a 0.3 m clearance).
+CONTACT_MARGIN = 0.1
+#: A pair in contact and not yet clear horizontally stays a stack (``stacked_only``) while
+#: its height difference exceeds this fraction of its horizontal distance: its line tilted
+#: up to atan(1/0.25) = 76 degrees from the vertical. The field alone completes the pass only
+#: beyond tan(phi) = (G_i + G_j) / (H_i + H_j) (docs/method.md §2.2; 45-58 degrees for the
+#: offsets of a stack's sidestep, 1 for two drones on the curve), and a pair that met level
+#: (a queue's follower) is not a stack.
+LEVEL_FRACTION = 0.25
+
 
 def yield_bias(positions_m: np.ndarray, velocities_mps: np.ndarray, reach_m: np.ndarray,
                depth_m: np.ndarray, yield_mps: float, view: NeighbourView,
@@ -47,19 +58,29 @@ def yield_bias(positions_m: np.ndarray, velocities_mps: np.ndarray, reach_m: np.
     y = view.positions_m - p[:, None, :]                       # (n, n, 3): i to j
     w = v[:, None, :] - view.velocities_mps                    # closing velocity
     rho = np.hypot(y[..., 0], y[..., 1])
+    full_ij = np.broadcast_to(full_m, reach_m.shape)
+    # in contact, not yet clear: the rows hold such a pair at rest, so it has no closing
+    # velocity to measure, and the field presses it back together (below)
+    held = ((np.sqrt(rho ** 2 + y[..., 2] ** 2) <= (1.0 + CONTACT_MARGIN) * full_ij)
+            & (rho < full_ij))
     meets = (view.known & (np.arange(n)[:, None] > np.arange(n)[None, :])
-             & (np.einsum("ijk,ijk->ij", w, y) > 0.0) & (rho < reach_m)
+             & ((np.einsum("ijk,ijk->ij", w, y) > 0.0) | held) & (rho < reach_m)
              & (np.abs(y[..., 2]) < depth_m))
     if stacked_only:
-        meets &= np.abs(y[..., 2]) > rho
+        # a stack the sidestep has tilted stays one until its bodies clear horizontally
+        meets &= (np.abs(y[..., 2]) > rho) | (held & (np.abs(y[..., 2]) > LEVEL_FRACTION * rho))
     i, j = np.nonzero(meets)
     if not len(i):
         return out
     away = -y[i, j, :2]
     wh = w[i, j, :2]
     wn = np.einsum("ij,ij->i", wh, wh)
-    # across the closing velocity: the part of "away" perpendicular to it
-    across = away - (np.einsum("ij,ij->i", away, wh) / np.maximum(wn, 1e-18))[:, None] * wh
+    # across the closing velocity: the part of "away" perpendicular to its horizontal part,
+    # taken in the share that part has of the closing speed (a level meeting: all of it; a
+    # vertical one: none, straight away: its horizontal part is the jitter of a pair closing
+    # vertically, and a direction across that turned with it from tick to tick)
+    share = wn / np.maximum(wn + w[i, j, 2] ** 2, 1e-18)
+    across = away - (share * np.einsum("ij,ij->i", away, wh) / np.maximum(wn, 1e-18))[:, None] * wh
     right = np.stack([wh[:, 1], -wh[:, 0]], axis=-1)            # w turned −90°
     small = np.hypot(*across.T) < 1e-3
     across = np.where(small[:, None], right, across)
@@ -67,7 +88,7 @@ def yield_bias(positions_m: np.ndarray, velocities_mps: np.ndarray, reach_m: np.
     across = np.where(still[:, None], np.stack([np.where(j > i, -1.0, 1.0), 0.0 * i], -1),
                       across)
     across = across / np.hypot(*across.T)[:, None]
-    full = np.minimum(np.broadcast_to(full_m, reach_m.shape)[i, j], reach_m[i, j])
+    full = np.minimum(full_ij[i, j], reach_m[i, j])
     fade = np.maximum(reach_m[i, j] - full, 1e-12)     # a reach no wider than the clearance
     weight = np.clip((reach_m[i, j] - rho[i, j]) / fade, 0.0, 1.0)
     strongest = np.zeros(n)
