@@ -75,12 +75,13 @@ def yield_bias(positions_m: np.ndarray, velocities_mps: np.ndarray, reach_m: np.
     away = -y[i, j, :2]
     wh = w[i, j, :2]
     wn = np.einsum("ij,ij->i", wh, wh)
-    # across the closing velocity: the part of "away" perpendicular to its horizontal part,
-    # taken in the share that part has of the closing speed (a level meeting: all of it; a
-    # vertical one: none, straight away: its horizontal part is the jitter of a pair closing
-    # vertically, and a direction across that turned with it from tick to tick)
-    share = wn / np.maximum(wn + w[i, j, 2] ** 2, 1e-18)
-    across = away - (share * np.einsum("ij,ij->i", away, wh) / np.maximum(wn, 1e-18))[:, None] * wh
+    # across the closing velocity: the part of "away" perpendicular to its horizontal part;
+    # in a meeting closing more vertically than horizontally, straight away: there that
+    # part is the jitter of a pair closing vertically, and a direction across it turned with
+    # it from tick to tick (the sidestep went nowhere)
+    level = wn >= w[i, j, 2] ** 2
+    along = np.where(level, np.einsum("ij,ij->i", away, wh) / np.maximum(wn, 1e-18), 0.0)
+    across = away - along[:, None] * wh
     right = np.stack([wh[:, 1], -wh[:, 0]], axis=-1)            # w turned −90°
     small = np.hypot(*across.T) < 1e-3
     across = np.where(small[:, None], right, across)
