@@ -27,6 +27,13 @@ CONTACT_MARGIN = 0.1
 #: offsets of a stack's sidestep, 1 for two drones on the curve), and a pair that met level
 #: (a queue's follower) is not a stack.
 LEVEL_FRACTION = 0.25
+#: A pair in contact parting faster than this fraction of the yielding speed is not held
+#: (it has passed); at rest the measured closing speed is the tracking's jitter, 1-4 cm/s.
+PARTING_FRACTION = 0.5
+#: A meeting is level, and its yield goes across the closing velocity, where the pair closes
+#: horizontally at least this times as fast as vertically; else (a stack closing
+#: vertically) the yield goes straight away.
+LEVEL_CLOSING = 1.0
 
 
 def yield_bias(positions_m: np.ndarray, velocities_mps: np.ndarray, reach_m: np.ndarray,
@@ -61,10 +68,12 @@ def yield_bias(positions_m: np.ndarray, velocities_mps: np.ndarray, reach_m: np.
     full_ij = np.broadcast_to(full_m, reach_m.shape)
     # in contact, not yet clear: the rows hold such a pair at rest, so it has no closing
     # velocity to measure, and the field presses it back together (below)
-    held = ((np.sqrt(rho ** 2 + y[..., 2] ** 2) <= (1.0 + CONTACT_MARGIN) * full_ij)
-            & (rho < full_ij))
+    dist = np.sqrt(rho ** 2 + y[..., 2] ** 2)
+    closing = np.einsum("ijk,ijk->ij", w, y)                   # m²/s: > 0 closing
+    held = ((dist <= (1.0 + CONTACT_MARGIN) * full_ij) & (rho < full_ij)
+            & (closing > -PARTING_FRACTION * yield_mps * dist))
     meets = (view.known & (np.arange(n)[:, None] > np.arange(n)[None, :])
-             & ((np.einsum("ijk,ijk->ij", w, y) > 0.0) | held) & (rho < reach_m)
+             & ((closing > 0.0) | held) & (rho < reach_m)
              & (np.abs(y[..., 2]) < depth_m))
     if stacked_only:
         # a stack the sidestep has tilted stays one until its bodies clear horizontally
@@ -79,11 +88,11 @@ def yield_bias(positions_m: np.ndarray, velocities_mps: np.ndarray, reach_m: np.
     # in a meeting closing more vertically than horizontally, straight away: there that
     # part is the jitter of a pair closing vertically, and a direction across it turned with
     # it from tick to tick (the sidestep went nowhere)
-    level = wn >= w[i, j, 2] ** 2
+    level = wn >= (LEVEL_CLOSING * w[i, j, 2]) ** 2
     along = np.where(level, np.einsum("ij,ij->i", away, wh) / np.maximum(wn, 1e-18), 0.0)
     across = away - along[:, None] * wh
     right = np.stack([wh[:, 1], -wh[:, 0]], axis=-1)            # w turned −90°
-    small = np.hypot(*across.T) < 1e-3
+    small = (np.hypot(*across.T) < 1e-3) & level   # straight away needs no closing
     across = np.where(small[:, None], right, across)
     still = np.hypot(*across.T) < 1e-9
     across = np.where(still[:, None], np.stack([np.where(j > i, -1.0, 1.0), 0.0 * i], -1),
