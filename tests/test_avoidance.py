@@ -148,6 +148,86 @@ def test_the_head_on_priority_makes_3d_orca_step_aside_of_a_stack():
     assert registry.AVOIDANCE.get("orca2d").reference_bias(p, v, on, 0.15) is None
 
 
+def test_the_head_on_prioritys_sidestep_holds_its_direction_and_lasts_until_clear():
+    """The two parts of the sidestep that completes (bullet_swarm/method/head_on.py). A stack
+    closing vertically, with the horizontal jitter of flight in the closing velocity: the
+    yield goes straight away (+x) in every draw, where the part of "away" across the jitter
+    (the rule before) turns from draw to draw. A pair at rest in contact, tilted 50 degrees
+    from the vertical (farther apart horizontally than in height, not closing): it still
+    yields, until its bodies clear; the same pair level, or parting, or out of contact, not."""
+    orca3d = registry.AVOIDANCE.get("orca3d")
+    on = AvoidanceConfig(method="orca3d", head_on="priority")
+    p = np.array([[1.0, 0.0, 1.85], [1.07, 0.0, 1.55]])
+    rng = np.random.default_rng(3)
+    old = []
+    for _ in range(20):
+        v = np.array([[0.0, 0.0, -0.08], [0.0, 0.0, 0.08]])
+        v[:, :2] += rng.normal(0.0, 0.02, (2, 2))
+        b = orca3d.reference_bias(p, v, on, 0.15)
+        np.testing.assert_allclose(b[1], [on.yield_mps, 0.0, 0.0], atol=1e-12)
+        away, wh = p[1, :2] - p[0, :2], (v[1] - v[0])[:2]
+        across = away - (away @ wh) / (wh @ wh) * wh      # the rule before, as it was written
+        old.append(np.degrees(np.arctan2(across[1], across[0])))
+    assert np.ptp(old) > 120.0, np.ptp(old)            # ... turned with the jitter
+    rest = np.zeros((2, 3))
+    tilt = np.radians(50.0)
+    def pair(angle, dist=0.3):
+        return np.array([[1.0, 0.0, 1.8],
+                         [1.0 + dist * np.sin(angle), 0.0, 1.8 - dist * np.cos(angle)]])
+    b = orca3d.reference_bias(pair(tilt), rest, on, 0.15)
+    np.testing.assert_allclose(b[1], [on.yield_mps, 0.0, 0.0], atol=1e-12)
+    assert not b[0].any()
+    parting = np.array([[0.0, 0.0, 0.1], [0.0, 0.0, -0.1]])   # at v_r, as after a pass
+    for still in (orca3d.reference_bias(pair(np.radians(85.0)), rest, on, 0.15),   # level
+                  orca3d.reference_bias(pair(tilt, 0.36), rest, on, 0.15),         # apart
+                  orca3d.reference_bias(pair(tilt), parting, on, 0.15)):           # passed
+        assert not still.any(), still
+
+
+def _standoff_pass_s(seed: int, seconds: float = 12.0) -> float | None:
+    """downwash_pair's meeting, synthetic: the two drones stacked on the curve's vertical
+    (x = 1 m), 0.49 m apart in height and 3 cm horizontally, closing at v_r, each flown by the
+    scenario's MPC with 3D ORCA and the head-on priority as an exact double integrator,
+    the controllers measuring the velocities with 1 cm/s of horizontal jitter (seeded).
+    Returns the time (s) at which the lower drone is no longer below the upper, None if it
+    never passes within ``seconds``."""
+    import bullet_swarm as bs
+
+    sc = bs.load("downwash_pair", {"avoidance.method": "orca3d", "avoidance.head_on": "priority"})
+    ctl = bs.SwarmController(sc)
+    rng = np.random.default_rng(seed)
+    p = np.array([[1.0, 0.0, 1.95], [1.03, 0.0, 1.45]])
+    v = np.array([[0.0, 0.0, -0.1], [0.0, 0.0, 0.1]])
+    dt = sc.mpc.T_s
+    for k in range(int(round(seconds / dt))):
+        jitter = np.zeros((2, 3))
+        jitter[:, :2] = rng.normal(0.0, 0.01, (2, 2))
+        u = ctl.step(k * dt, p, v + jitter).commands_mps2
+        p, v = p + v * dt + 0.5 * u * dt ** 2, v + u * dt
+        if p[1, 2] > p[0, 2]:
+            return (k + 1) * dt
+    return None
+
+
+def test_the_head_on_priority_completes_the_sidestep_of_a_stack(monkeypatch):
+    """The stack's standoff of downwash_pair (docs/method.md §3.6, "3D ORCA's stack"), on the
+    real MPC and rows without the simulator: with the sidestep that completes the pair
+    passes within 7 s (5.3-5.6 s measured). The rule before it (the yield across the
+    jitter, ended by the 45-degree line and by the rows stopping the closing: both parts
+    undone here) is the baseline that must fail: the pair comes to rest in contact, tilted
+    about 40 degrees, the field presses it back towards the stack, and it has not passed in
+    12 s."""
+    from bullet_swarm.method import head_on
+
+    for seed in (0, 1):
+        t = _standoff_pass_s(seed)
+        assert t is not None and t < 7.0, t
+    monkeypatch.setattr(head_on, "CONTACT_MARGIN", -1.0)     # no pair is ever in contact
+    monkeypatch.setattr(head_on, "LEVEL_CLOSING", 0.0)       # every meeting level
+    for seed in (0, 1):
+        assert _standoff_pass_s(seed) is None
+
+
 def test_the_head_on_priority_ends_3d_orcas_standstill_on_downwash_pair():
     """downwash_pair flown with 3D ORCA: the two drones meet on the curve's vertical, stack
     0.3 m apart (the spheres' contact) and stand still there to the end of the run (the
