@@ -199,7 +199,7 @@ def _standoff_pass_s(seed: int, seconds: float = 12.0) -> float | None:
     p = np.array([[1.0, 0.0, 1.95], [1.03, 0.0, 1.45]])
     v = np.array([[0.0, 0.0, -0.1], [0.0, 0.0, 0.1]])
     dt = sc.mpc.T_s
-    for k in range(int(round(seconds / dt))):
+    for k in range(round(seconds / dt)):
         jitter = np.zeros((2, 3))
         jitter[:, :2] = rng.normal(0.0, 0.01, (2, 2))
         u = ctl.step(k * dt, p, v + jitter).commands_mps2

@@ -170,7 +170,8 @@ class Orca(AvoidanceMethod):
         """3D ORCA with ``avoidance.head_on = "priority"``: the yielding drone of each
         stacked meeting steps aside (bullet_swarm/method/head_on.py), at ``yield_mps`` until
         the pair is r_i + r_j apart horizontally, fading to zero at twice that, for pairs
-        within twice r_i + r_j in height and farther apart in height than horizontally.
+        within twice r_i + r_j in height and farther apart in height than horizontally, or
+        in contact and not yet clear (head_on.yield_bias's ``stacked_only``).
         Spheres let a pair stack and close vertically; at rest their rows, normal to the line
         between them, forbid closing and never ask for a sidestep, and the field's pull back
         onto the curve holds them there (a stack on the paper's vertical, downwash_pair,

@@ -5,7 +5,10 @@ This module owns the rule's geometry, one definition for every method that uses 
 drones closing on each other inside a method's reach, the higher index adds a sideways
 velocity to its reference and the lower keeps its path. The rows are not changed, so their
 guarantee holds; the rule only decides who steps aside, which the rows of a pair standing
-still head-on (their half-spaces forbid closing, never ask for a sidestep) cannot.
+still head-on (their half-spaces forbid closing, never ask for a sidestep) cannot. The
+sidestep holds one direction and lasts until the bodies clear horizontally: the field presses
+a pair in contact back together until its line is tilted well past the diagonal
+(docs/method.md §3.6, "The sidestep that completes").
 """
 
 from __future__ import annotations
@@ -41,15 +44,19 @@ def yield_bias(positions_m: np.ndarray, velocities_mps: np.ndarray, reach_m: np.
                full_m: np.ndarray | float = 0.0, stacked_only: bool = False) -> np.ndarray:
     """The yielding drones' sideways reference velocity (n, 3) m/s.
 
-    Drones i and j meet head-on when they close on each other ((v_i − v_j)·(p_j − p_i) > 0)
-    while i is within ``reach_m[i, j]`` (m, (n, n)) of j horizontally and within
-    ``depth_m[i, j]`` (m) vertically. The higher index yields: it adds ``yield_mps``
-    horizontally while the pair is closer than ``full_m`` (m, (n, n) or one number: the
-    bodies' clearance), fading linearly to zero at the reach, away from the other across
-    their relative velocity (a vertical meeting: straight away; a level one: to its right of
-    the closing velocity; on one vertical and level, ±x by index), the strongest meeting
-    counting. ``stacked_only``: only pairs farther apart in height than horizontally (a
-    stack closing vertically) meet. Full strength up to the clearance because the field
+    Drones i and j meet head-on when they close on each other ((v_i − v_j)·(p_j − p_i) > 0),
+    or are in contact (within (1 + :data:`CONTACT_MARGIN`) × ``full_m``, not parting faster
+    than :data:`PARTING_FRACTION` × ``yield_mps``) and not yet clear horizontally, while i is
+    within ``reach_m[i, j]`` (m, (n, n)) of j horizontally and within ``depth_m[i, j]`` (m)
+    vertically. The higher index yields: it adds ``yield_mps`` horizontally while the pair is
+    closer than ``full_m`` (m, (n, n) or one number: the bodies' clearance), fading linearly
+    to zero at the reach. Its direction: where the pair closes at least
+    :data:`LEVEL_CLOSING` times as fast horizontally as vertically, away from the other
+    across the closing velocity (to its right of it when they are in line, ±x by index on
+    one vertical); else straight away horizontally. The strongest meeting counts.
+    ``stacked_only``: only stacks meet, pairs farther apart in height than horizontally, or
+    in contact and farther apart in height than :data:`LEVEL_FRACTION` of their horizontal
+    distance (a stack the sidestep has tilted). Full strength up to the clearance because the field
     pulls a drone D off the curve back at v_r·(2/π)·atan(k_f·D) (docs/method.md §2.2),
     93 % of v_r at 0.3 m: a yield that fades from the start, or one below v_r, is held a
     few centimetres off the curve and never clears the other. The positions (n, 3) m and
