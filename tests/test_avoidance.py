@@ -157,7 +157,7 @@ def test_the_head_on_prioritys_sidestep_holds_its_direction_and_lasts_until_clea
     yields, until its bodies clear; the same pair level, or parting, or out of contact, not."""
     orca3d = registry.AVOIDANCE.get("orca3d")
     on = AvoidanceConfig(method="orca3d", head_on="priority")
-    p = np.array([[1.0, 0.0, 1.85], [1.07, 0.0, 1.55]])
+    p = np.array([[1.0, 0.0, 1.85], [1.07, 0.0, 1.45]])          # 0.41 m apart: no contact
     rng = np.random.default_rng(3)
     old = []
     for _ in range(20):
@@ -182,6 +182,17 @@ def test_the_head_on_prioritys_sidestep_holds_its_direction_and_lasts_until_clea
                   orca3d.reference_bias(pair(tilt, 0.36), rest, on, 0.15),         # apart
                   orca3d.reference_bias(pair(tilt), parting, on, 0.15)):           # passed
         assert not still.any(), still
+    # a pair farther apart horizontally than in height, closing more vertically (wake's
+    # meeting at the top of downwash_pair's loop): across, as before, not straight away,
+    # which would send the yielder back along its path
+    from bullet_swarm.method import head_on
+    from bullet_swarm.method.avoidance import NeighbourView
+
+    near = np.array([[0.56, 0.0, 2.32], [0.89, 0.0, 2.22]])
+    v = np.array([[0.05, 0.0, -0.05], [-0.03, 0.0, 0.05]])
+    b = head_on.yield_bias(near, v, np.full((2, 2), 0.9), np.full((2, 2), 2.0), on.yield_mps,
+                           NeighbourView.of_true_state(near, v), full_m=0.3)
+    assert abs(b[1, 0]) < 1e-12 and abs(b[1, 1]) > 0.5 * on.yield_mps, b
 
 
 def _standoff_pass_s(seed: int, seconds: float = 12.0) -> float | None:
@@ -223,7 +234,7 @@ def test_the_head_on_priority_completes_the_sidestep_of_a_stack(monkeypatch):
         t = _standoff_pass_s(seed)
         assert t is not None and t < 7.0, t
     monkeypatch.setattr(head_on, "CONTACT_MARGIN", -1.0)     # no pair is ever in contact
-    monkeypatch.setattr(head_on, "LEVEL_CLOSING", 0.0)       # every meeting level
+    monkeypatch.setattr(head_on, "LEVEL_CLOSING", np.inf)    # every meeting level
     for seed in (0, 1):
         assert _standoff_pass_s(seed) is None
 

@@ -82,20 +82,23 @@ def yield_bias(positions_m: np.ndarray, velocities_mps: np.ndarray, reach_m: np.
     meets = (view.known & (np.arange(n)[:, None] > np.arange(n)[None, :])
              & ((closing > 0.0) | held) & (rho < reach_m)
              & (np.abs(y[..., 2]) < depth_m))
+    stacked = np.abs(y[..., 2]) > rho
+    tilted = held & (np.abs(y[..., 2]) > LEVEL_FRACTION * rho)  # a stack the sidestep tilted
     if stacked_only:
-        # a stack the sidestep has tilted stays one until its bodies clear horizontally
-        meets &= (np.abs(y[..., 2]) > rho) | (held & (np.abs(y[..., 2]) > LEVEL_FRACTION * rho))
+        meets &= stacked | tilted       # a stack stays one until its bodies clear horizontally
     i, j = np.nonzero(meets)
     if not len(i):
         return out
     away = -y[i, j, :2]
     wh = w[i, j, :2]
     wn = np.einsum("ij,ij->i", wh, wh)
-    # across the closing velocity: the part of "away" perpendicular to its horizontal part;
-    # in a meeting closing more vertically than horizontally, straight away: there that
-    # part is the jitter of a pair closing vertically, and a direction across it turned with
-    # it from tick to tick (the sidestep went nowhere)
-    level = wn >= (LEVEL_CLOSING * w[i, j, 2]) ** 2
+    # across the closing velocity: the part of "away" perpendicular to its horizontal part.
+    # Straight away in a stack closing more vertically than horizontally, or tilted and held
+    # at rest: there that part is the jitter of flight, and a direction across it turned
+    # with it from tick to tick (the sidestep went nowhere). Not in a pair farther apart
+    # horizontally than in height: straight away would be back along its path.
+    vertical = (stacked[i, j] & (w[i, j, 2] ** 2 > LEVEL_CLOSING ** 2 * wn)) | tilted[i, j]
+    level = ~vertical
     along = np.where(level, np.einsum("ij,ij->i", away, wh) / np.maximum(wn, 1e-18), 0.0)
     across = away - along[:, None] * wh
     right = np.stack([wh[:, 1], -wh[:, 0]], axis=-1)            # w turned −90°
