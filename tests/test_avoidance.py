@@ -223,7 +223,7 @@ def _standoff_pass_s(seed: int, seconds: float = 12.0) -> float | None:
 def test_the_head_on_priority_completes_the_sidestep_of_a_stack(monkeypatch):
     """The stack's standoff of downwash_pair (docs/method.md §3.6, "3D ORCA's stack"), on the
     real MPC and rows without the simulator: with the sidestep that completes the pair
-    passes within 7 s (5.3-5.6 s measured). The rule before it (the yield across the
+    passes within 7 s (4.5-4.7 s measured, seeds 0-3). The rule before it (the yield across the
     jitter, ended by the 45-degree line and by the rows stopping the closing: both parts
     undone here) is the baseline that must fail: the pair comes to rest in contact, tilted
     about 40 degrees, the field presses it back towards the stack, and it has not passed in
@@ -246,7 +246,8 @@ def test_the_head_on_priority_ends_3d_orcas_standstill_on_downwash_pair():
     on). Without particles, so that no push breaks the symmetry (with them the paper's loop
     is knocked out of it, 5-9 s; the firmware loop with the feed-forward rejects the push and
     stands still for 19.6 s of 30). With the head-on priority the upper index steps aside and
-    the pair passes: under 10 s (7.9 s measured)."""
+    the pair passes: under 10 s (no stall at all measured; 7.9 s with the rule's first
+    form, before its sidestep completed)."""
     import bullet_swarm as bs
 
     base = bs.load("downwash_pair", {"avoidance.method": "orca3d", "duration_s": 24.0,
