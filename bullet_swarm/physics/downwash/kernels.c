@@ -17,8 +17,11 @@
 #endif
 
 #include <math.h>
+#include <pthread.h>
+#include <stdatomic.h>
 #include <stddef.h>
 #include <stdint.h>
+#include <string.h>
 
 /* The drone-pair loop is built for the widest vectors the CPU has (AVX-512, AVX2, else SSE2),
    chosen when the library loads (GCC's function multi-versioning): the same operations lane by
@@ -29,6 +32,74 @@
 #else
 #define WIDEST
 #endif
+
+/* Threads. A kernel's work is cut into a fixed number of chunks, chosen by the caller from
+   the size of the work alone; the threads claim the chunks in turn from a shared counter, and
+   each chunk writes only its own outputs, which the kernel puts together in chunk order. So
+   the numbers are the same whichever thread runs a chunk and however many threads there are
+   (one: the calling thread runs every chunk), and a thread that the machine slows down (a
+   core busy with another process) takes fewer chunks instead of holding the others up. */
+#define MAX_CHUNKS 64
+#define MAX_THREADS 16
+
+typedef void (*ChunkFn)(void *job, int64_t chunk, int64_t thread);
+
+typedef struct {
+    atomic_llong next;
+    int64_t chunks;
+    ChunkFn run;
+    void *job;
+} Team;
+
+typedef struct {
+    Team *team;
+    int64_t thread;
+} Worker;
+
+static void team_work(Team *t, int64_t thread)
+{
+    for (;;) {
+        int64_t c = (int64_t)atomic_fetch_add(&t->next, 1);
+        if (c >= t->chunks) return;
+        t->run(t->job, c, thread);
+    }
+}
+
+static void *team_thread(void *arg)
+{
+    Worker *w = arg;
+    team_work(w->team, w->thread);
+    return NULL;
+}
+
+/* run(job, c, thread) for every chunk c in [0, chunks) on up to `threads` threads, this one
+   included (thread 0); a thread that cannot be started leaves its chunks to the others */
+static void team_run(ChunkFn run, void *job, int64_t chunks, int64_t threads)
+{
+    Team t;
+    atomic_init(&t.next, 0);
+    t.chunks = chunks;
+    t.run = run;
+    t.job = job;
+    threads = threads < chunks ? threads : chunks;
+    threads = threads < MAX_THREADS ? threads : MAX_THREADS;
+    pthread_t ids[MAX_THREADS];
+    Worker workers[MAX_THREADS];
+    int started[MAX_THREADS] = {0};
+    for (int64_t h = 1; h < threads; h++) {
+        workers[h] = (Worker){&t, h};
+        started[h] = pthread_create(&ids[h], NULL, team_thread, &workers[h]) == 0;
+    }
+    team_work(&t, 0);
+    for (int64_t h = 1; h < threads; h++)
+        if (started[h]) pthread_join(ids[h], NULL);
+}
+
+/* the first item of chunk c of `chunks` over `count` items */
+static int64_t chunk_start(int64_t count, int64_t c, int64_t chunks)
+{
+    return (int64_t)((__int128)count * c / chunks);
+}
 
 static const int GATHERED[] = {OX, OY, OZ, DX, DY, DZ, U0, CORE, EMITTER, BIRTH_T, DEATH_T};
 
@@ -398,12 +469,65 @@ static int64_t finish_block(double *restrict data, int64_t stride, const int64_t
     return m;
 }
 
+/* What the chunks of one cull share (the grid's start and order built once, read only) and
+   each thread's scratch (slot h of each array). */
+typedef struct {
+    double *data;
+    int64_t stride, n;
+    Grid grid;
+    uint64_t group_mask;
+    double t0, t1, v, margin, radius, lookahead;
+    int64_t block, row, chunks, buckets_plus;
+    int64_t *due, *perm, *key, *count, *stamps, *cands;
+    double *work;
+    int64_t *out_i;
+    double *out_f;
+    int64_t rays[MAX_CHUNKS];
+} Cull;
+
+/* Chunk c: the particles stored in [chunk_start(c), chunk_start(c + 1)), in blocks of the
+   ones due, their rays written from that same column of out_i / out_f on (a chunk has no
+   more rays than particles, so the chunks' rays never overlap). */
+static void cull_chunk(void *arg, int64_t c, int64_t h)
+{
+    Cull *j = arg;
+    int64_t lo = chunk_start(j->n, c, j->chunks), hi = chunk_start(j->n, c + 1, j->chunks);
+    int64_t nd = j->grid.n, block = j->block;
+    Grid grid = j->grid;
+    grid.stamp = j->stamps + h * nd;
+    grid.cand = j->cands + h * nd;
+    for (int64_t e = 0; e < nd; e++) grid.stamp[e] = -1;
+    grid.tag = 0;
+    int64_t *due = j->due + h * block, *perm = j->perm + h * block, *key = j->key + h * block;
+    int64_t *count = j->count + h * j->buckets_plus;
+    double *work = j->work + h * WORK_ROWS * j->row;
+    int64_t *out_i = j->out_i + lo;
+    double *out_f = j->out_f + lo;
+    const double *check = j->data + CHECK_T * j->stride;      /* (written by cull_block) */
+    int64_t m = 0, k = 0;
+    for (int64_t i = lo; i < hi; i++) {        /* branch-free: ~1 in 5 is due, at random */
+        due[k] = i;
+        k += check[i] <= j->t1;
+        if (k == block || (i == hi - 1 && k > 0)) {
+            m = cull_block(j->data, j->stride, due, k, &grid, j->group_mask, j->t0, j->t1,
+                           j->v, j->margin, j->radius, j->lookahead, work, j->row, perm, key,
+                           count, out_i, out_f, j->stride, m);
+            k = 0;
+        }
+    }
+    j->rays[c] = m;
+}
+
 /* cull.window: the particles due (CHECK_T <= t1) in blocks of `block`, the drones in a grid
    (cells of side `cell`, `mask` + 1 buckets), a block's particles in `group_mask` + 1 groups
    by cell; out_i: rows, emitter (2 rows of stride); out_f: s_start, s_end, start (3), end
-   (3). Scratch: due, perm, key (block), count (group_mask + 2), work (WORK_ROWS rows of
-   stride `row` >= block), and
-   the grid's start (mask + 2), order, stamp and cand (n_drones). */
+   (3). The storage is cut into `chunks` (<= MAX_CHUNKS) run on up to `threads` threads (see
+   team_run): a particle's outcome depends on itself and the drones alone (a block's group
+   may query more drones than a particle needs, which its minima never mind), so the rays
+   and wake-up times are those of one pass in storage order. Scratch, one slot per thread:
+   due, perm, key (block each), count (group_mask + 2), work (WORK_ROWS rows of stride `row`
+   >= block); the grid's start (mask + 2) and order (n_drones), then stamp and cand
+   (n_drones each) per thread. */
 int64_t cull_window(double *restrict data, int64_t stride, int64_t n,
                     const double *restrict centres, int64_t centre_stride, int64_t n_drones,
                     double t0, double t1, double v, double margin, double radius,
@@ -411,40 +535,45 @@ int64_t cull_window(double *restrict data, int64_t stride, int64_t n,
                     int64_t block, int64_t row,
                     int64_t *restrict due, int64_t *restrict perm, int64_t *restrict key,
                     int64_t *restrict count, double *restrict work, int64_t *restrict grid_i,
-                    int64_t *restrict out_i, double *restrict out_f)
+                    int64_t *restrict out_i, double *restrict out_f, int64_t chunks,
+                    int64_t threads)
 {
-    Grid grid = {centres, centre_stride, n_drones, 1.0 / cell, (uint64_t)mask, grid_i,
-                 grid_i + mask + 2, grid_i + mask + 2 + n_drones,
-                 grid_i + mask + 2 + 2 * n_drones, 0};
-    const double *check = data + CHECK_T * stride;      /* (written by cull_block) */
-    int64_t m = 0, k = 0, built = 0;
-    for (int64_t i = 0; i < n; i++) {          /* branch-free: ~1 in 5 is due, at random */
-        due[k] = i;
-        k += check[i] <= t1;
-        if (k == block) {
-            if (!built) { grid_build(&grid); built = 1; }
-            m = cull_block(data, stride, due, k, &grid, (uint64_t)group_mask, t0, t1, v,
-                           margin, radius, lookahead, work, row, perm, key, count, out_i,
-                           out_f, stride, m);
-            k = 0;
+    if (n <= 0) return 0;
+    chunks = chunks < 1 ? 1 : chunks > MAX_CHUNKS ? MAX_CHUNKS : chunks;
+    chunks = chunks < n ? chunks : n;
+    Cull j = {data, stride, n,
+              {centres, centre_stride, n_drones, 1.0 / cell, (uint64_t)mask, grid_i,
+               grid_i + mask + 2, grid_i + mask + 2 + n_drones,
+               grid_i + mask + 2 + 2 * n_drones, 0},
+              (uint64_t)group_mask, t0, t1, v, margin, radius, lookahead, block, row, chunks,
+              group_mask + 2, due, perm, key, count, grid_i + mask + 2 + n_drones,
+              grid_i + mask + 2 + n_drones + (threads > 1 ? threads : 1) * n_drones, work,
+              out_i, out_f, {0}};
+    grid_build(&j.grid);
+    team_run(cull_chunk, &j, chunks, threads > 1 ? threads : 1);
+    int64_t m = j.rays[0];
+    for (int64_t c = 1; c < chunks; c++) {      /* the chunks' rays one after another */
+        int64_t from = chunk_start(n, c, chunks), rays = j.rays[c];
+        if (rays > 0 && from != m) {
+            for (int r = 0; r < 2; r++)
+                memmove(out_i + r * stride + m, out_i + r * stride + from, 8 * (size_t)rays);
+            for (int r = 0; r < 8; r++)
+                memmove(out_f + r * stride + m, out_f + r * stride + from, 8 * (size_t)rays);
         }
-    }
-    if (k > 0) {
-        if (!built) grid_build(&grid);
-        m = cull_block(data, stride, due, k, &grid, (uint64_t)group_mask, t0, t1, v, margin,
-                       radius, lookahead, work, row, perm, key, count, out_i, out_f, stride,
-                       m);
+        m += rays;
     }
     return m;
 }
 
-/* particles.disc_and_directions, element by element (libm's log1p, sin and cos) */
-void emit_disc(int64_t k, int64_t per, const double *restrict u, double prop_radius,
-               double sigma, double neg_tail, double two_pi, double *restrict body,
-               double *restrict inv_cos)
+/* particles.disc_and_directions, element by element (libm's log1p, sin and cos), for the
+   rotors [i0, i1) of k */
+static void emit_disc_rotors(int64_t i0, int64_t i1, int64_t k, int64_t per,
+                             const double *restrict u, double prop_radius, double sigma,
+                             double neg_tail, double two_pi, double *restrict body,
+                             double *restrict inv_cos)
 {
     const double *u0 = u, *u1 = u + k * per, *u2 = u + 2 * k * per, *u3 = u + 3 * k * per;
-    for (int64_t i = 0; i < k; i++) {
+    for (int64_t i = i0; i < i1; i++) {
         double *b = body + i * 6 * per;          /* (3, 2, per) of rotor i */
         for (int64_t p = 0; p < per; p++) {
             int64_t e = i * per + p;
@@ -462,8 +591,38 @@ void emit_disc(int64_t k, int64_t per, const double *restrict u, double prop_rad
     }
 }
 
-/* particles.particle_columns into out (N_FIELDS rows of stride out_stride) */
-WIDEST void emit_columns(int64_t k, int64_t per, const double *restrict world,
+typedef struct {
+    int64_t k, per, chunks;
+    const double *u;
+    double prop_radius, sigma, neg_tail, two_pi;
+    double *body, *inv_cos;
+} Disc;
+
+static void disc_chunk(void *arg, int64_t c, int64_t h)
+{
+    (void)h;
+    Disc *j = arg;
+    emit_disc_rotors(chunk_start(j->k, c, j->chunks), chunk_start(j->k, c + 1, j->chunks),
+                     j->k, j->per, j->u, j->prop_radius, j->sigma, j->neg_tail, j->two_pi,
+                     j->body, j->inv_cos);
+}
+
+/* emit_disc_rotors for all k rotors, in `chunks` of rotors on up to `threads` threads (each
+   element is computed alone: the same numbers however they are run) */
+void emit_disc(int64_t k, int64_t per, const double *restrict u, double prop_radius,
+               double sigma, double neg_tail, double two_pi, double *restrict body,
+               double *restrict inv_cos, int64_t chunks, int64_t threads)
+{
+    chunks = chunks < 1 ? 1 : chunks > MAX_CHUNKS ? MAX_CHUNKS : chunks;
+    chunks = chunks < k ? chunks : (k > 0 ? k : 1);
+    Disc j = {k, per, chunks, u, prop_radius, sigma, neg_tail, two_pi, body, inv_cos};
+    team_run(disc_chunk, &j, chunks, threads > 1 ? threads : 1);
+}
+
+/* particles.particle_columns into out (N_FIELDS rows of stride out_stride), for the rotors
+   [i0, i1) of k */
+WIDEST static void emit_columns_rotors(int64_t i0, int64_t i1, int64_t per,
+                  const double *restrict world,
                   const double *restrict inv_cos, const double *restrict hubs,
                   const double *restrict thrust, const double *restrict drone,
                   const double *restrict drone_thrust, const double *restrict birth,
@@ -487,7 +646,7 @@ WIDEST void emit_columns(int64_t k, int64_t per, const double *restrict world,
     double *restrict check_t = out + CHECK_T * out_stride;
     double *restrict fate = out + FATE * out_stride;
     double *restrict birth_steps = out + BIRTH_STEP * out_stride;
-    for (int64_t i = 0; i < k; i++) {
+    for (int64_t i = i0; i < i1; i++) {
         double speed0 = speed_factor * sqrt(thrust[i] * inv_2rhoA);
         double core_axis = decay * sqrt(drone_thrust[i] * core_factor) / speed0;
         /* with the speed profile: the axis's reach in the lifetime (particles.distance_at) */
@@ -539,6 +698,43 @@ WIDEST void emit_columns(int64_t k, int64_t per, const double *restrict world,
             birth_steps[e] = birth_step;
         }
     }
+}
+
+typedef struct {
+    int64_t k, per, chunks;
+    const double *world, *inv_cos, *hubs, *thrust, *drone, *drone_thrust, *birth;
+    double birth_step, speed_factor, inv_2rhoA, decay, core_factor, inv_rate, lifetime,
+        profile;
+    double *out;
+    int64_t out_stride;
+} Columns;
+
+static void columns_chunk(void *arg, int64_t c, int64_t h)
+{
+    (void)h;
+    Columns *j = arg;
+    emit_columns_rotors(chunk_start(j->k, c, j->chunks), chunk_start(j->k, c + 1, j->chunks),
+                        j->per, j->world, j->inv_cos, j->hubs, j->thrust, j->drone,
+                        j->drone_thrust, j->birth, j->birth_step, j->speed_factor,
+                        j->inv_2rhoA, j->decay, j->core_factor, j->inv_rate, j->lifetime,
+                        j->profile, j->out, j->out_stride);
+}
+
+/* emit_columns_rotors for all k rotors, in `chunks` of rotors on up to `threads` threads */
+void emit_columns(int64_t k, int64_t per, const double *restrict world,
+                  const double *restrict inv_cos, const double *restrict hubs,
+                  const double *restrict thrust, const double *restrict drone,
+                  const double *restrict drone_thrust, const double *restrict birth,
+                  double birth_step, double speed_factor, double inv_2rhoA, double decay,
+                  double core_factor, double inv_rate, double lifetime, double profile,
+                  double *restrict out, int64_t out_stride, int64_t chunks, int64_t threads)
+{
+    chunks = chunks < 1 ? 1 : chunks > MAX_CHUNKS ? MAX_CHUNKS : chunks;
+    chunks = chunks < k ? chunks : (k > 0 ? k : 1);
+    Columns j = {k, per, chunks, world, inv_cos, hubs, thrust, drone, drone_thrust, birth,
+                 birth_step, speed_factor, inv_2rhoA, decay, core_factor, inv_rate, lifetime,
+                 profile, out, out_stride};
+    team_run(columns_chunk, &j, chunks, threads > 1 ? threads : 1);
 }
 
 /* the rays' outcome, as system.py computes it in numpy (hits.rotor_disc_of,

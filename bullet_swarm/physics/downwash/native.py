@@ -34,13 +34,14 @@ import numpy as np
 
 from bullet_swarm.compiled import CompiledOnce, build_library, loaded
 from bullet_swarm.compiled import address as _address
+from bullet_swarm.machine import FreeCores, usable_cpus
 from bullet_swarm.physics.downwash import particles as pt
 from bullet_swarm.physics.downwash import cull
 from bullet_swarm.physics.downwash.cull import Culled, Rays
 from bullet_swarm.physics.downwash.hits import RotorDiscs
 from bullet_swarm.physics.downwash.particles import Particles
 
-_FLAGS = ["-O3", "-fno-math-errno", "-fno-trapping-math", "-ffp-contract=off"]
+_FLAGS = ["-O3", "-fno-math-errno", "-fno-trapping-math", "-ffp-contract=off", "-pthread"]
 if platform.machine().lower() in ("x86_64", "amd64"):
     _FLAGS.append("-mprefer-vector-width=512")    # (the AVX-512 build of kernels.c's pairs)
 
@@ -64,6 +65,17 @@ CELL_M = 1.0
 #: (8) at one offset in each would map them all to one set and miss on every access (the
 #: drone pairs read 11 rows and write 4). 8 doubles: consecutive rows one 64-byte line apart.
 ROW_PAD = 8
+#: The kernels' work is cut into chunks (kernels.c, team_run) by its size alone, never by the
+#: threads, so the numbers do not depend on how many run: a chunk per this many particles
+#: stored (the cull) or emitted (the emission), at most MAX_CHUNKS. Below it, one chunk and
+#: no thread started (the few-drone scenarios: a thread's start costs tens of µs); above, a
+#: chunk is at least ~1 ms of work, and 8 chunks let two threads share it unevenly when one
+#: of them is slowed.
+PER_CHUNK_STORED = 16384
+PER_CHUNK_EMITTED = 8192
+MAX_CHUNKS = 8
+#: Threads the kernels may use at most (kernels.c's MAX_THREADS).
+MAX_THREADS = 16
 
 #: What kernels.c takes from particles.py, the layout's one definition: the field rows, their
 #: count and the fates.
@@ -92,16 +104,17 @@ def _build() -> ctypes.CDLL:
     it cannot be done."""
     source, flags = _source(), _FLAGS + _layout_flags()
     lib = loaded(lambda rebuild: build_library("downwash_native", source, flags,
-                                               libraries=("m",), rebuild=rebuild),
+                                               libraries=("m", "pthread"), rebuild=rebuild),
                  lambda library: ctypes.CDLL(str(library)))
     i64, f64, ptr = ctypes.c_int64, ctypes.c_double, ctypes.c_void_p
     lib.cull_window.argtypes = [ptr, i64, i64, ptr, i64, i64, f64, f64, f64, f64, f64, f64, f64,
-                                i64, i64, i64, i64, ptr, ptr, ptr, ptr, ptr, ptr, ptr, ptr]
+                                i64, i64, i64, i64, ptr, ptr, ptr, ptr, ptr, ptr, ptr, ptr,
+                                i64, i64]
     lib.cull_window.restype = i64
-    lib.emit_disc.argtypes = [i64, i64, ptr, f64, f64, f64, f64, ptr, ptr]
+    lib.emit_disc.argtypes = [i64, i64, ptr, f64, f64, f64, f64, ptr, ptr, i64, i64]
     lib.emit_disc.restype = None
     lib.emit_columns.argtypes = [i64, i64, ptr, ptr, ptr, ptr, ptr, ptr, ptr, f64, f64, f64,
-                                 f64, f64, f64, f64, f64, ptr, i64]
+                                 f64, f64, f64, f64, f64, ptr, i64, i64, i64]
     lib.emit_columns.restype = None
     lib.compact.argtypes = [ptr, i64, i64, f64, ptr, ptr, ptr]
     lib.compact.restype = i64
@@ -130,22 +143,36 @@ class Kernels:
     ``particles.emit``; :meth:`emit` all of it, in place), :meth:`absorb` (the rays' outcome
     in ``ParticleSystem._hit``) and :meth:`compact` (``Particles.compact``); same arguments
     and results. The scratch buffers are sized by the capacity, and the state's address and
-    row stride are kept (``Particles`` never reallocates ``data``)."""
+    row stride are kept (``Particles`` never reallocates ``data``).
 
-    def __init__(self, library: ctypes.CDLL, parts: Particles) -> None:
+    ``threads``: how many threads the cull and the emission may run on (their work cut into
+    chunks by its size alone: the same numbers on any number); 0, the default: this one plus
+    one per core the other processes leave free, measured as it runs (machine.FreeCores).
+    It may be changed between calls (up to the number given, or the usable CPUs for 0).
+    :attr:`threads_used` counts the calls by the threads they ran on."""
+
+    def __init__(self, library: ctypes.CDLL, parts: Particles, threads: int = 0) -> None:
+        if threads < 0:
+            raise ValueError(f"threads must be 0 (as the free cores allow) or more, got "
+                             f"{threads}")
         self._lib = library
         self._parts = parts
+        self.threads = threads
+        self._most = min(MAX_THREADS, threads if threads > 0 else usable_cpus())
+        self._free: FreeCores | None = None            # (made on first use, for threads 0)
+        self.threads_used: dict[int, int] = {}
         cap = parts.capacity
         block = min(_BLOCK, max(cap, 1))
         self._block = block
-        self._due = np.empty(block, dtype=np.int64)
-        self._perm = np.empty(block, dtype=np.int64)
-        self._key = np.empty(block, dtype=np.int64)
+        most = self._most                    # (scratch: one slot per thread)
+        self._due = np.empty((most, block), dtype=np.int64)
+        self._perm = np.empty((most, block), dtype=np.int64)
+        self._key = np.empty((most, block), dtype=np.int64)
         self._groups = 16                    # a block's particles by cell: block / 2 groups
         while self._groups < block // 2:
             self._groups *= 2
-        self._count = np.empty(self._groups + 1, dtype=np.int64)
-        self._work = np.empty((_WORK_ROWS, block + ROW_PAD))
+        self._count = np.empty((most, self._groups + 1), dtype=np.int64)
+        self._work = np.empty((most, _WORK_ROWS, block + ROW_PAD))
         self._stride = parts.data.shape[1]       # doubles per row (pt.row_length: > capacity)
         # the rays: at most every particle stored (pages are only touched as rays are written)
         self._out_i = np.empty((2, self._stride), dtype=np.int64)
@@ -162,15 +189,32 @@ class Kernels:
         self._grid_n = -1
         self._emission_size = 0
 
+    def _run_on(self, count: int, per_chunk: int) -> tuple[int, int]:
+        """(chunks, threads) for a kernel's work of ``count`` items: the chunks from the count
+        alone (PER_CHUNK_*), the threads as :attr:`threads` says, no more than the chunks."""
+        chunks = max(1, min(MAX_CHUNKS, count // per_chunk))
+        if chunks == 1 or self._most == 1:
+            threads = 1
+        elif self.threads > 0:
+            threads = min(self.threads, self._most)
+        else:
+            if self._free is None:
+                self._free = FreeCores()
+            threads = 1 + self._free.helpers(self._most - 1)
+        threads = min(threads, chunks)
+        self.threads_used[threads] = self.threads_used.get(threads, 0) + 1
+        return chunks, threads
+
     def _grid(self, n_drones: int) -> tuple[int, int]:
         """(bucket mask, address of the grid's int64 arrays, the bucket counts first) for n
         drones: 2n buckets or more (a power of two, at least 64), allocated once per fleet
-        size."""
+        size (each thread's stamps and candidates after the order)."""
         if n_drones != self._grid_n:
             buckets = 64
             while buckets < 2 * n_drones:
                 buckets *= 2
-            self._grid_i = np.empty(buckets + 1 + 3 * n_drones, dtype=np.int64)
+            self._grid_i = np.empty(buckets + 1 + (1 + 2 * self._most) * n_drones,
+                                    dtype=np.int64)
             self._grid_args = (buckets - 1, _address(self._grid_i))
             self._grid_n = n_drones
         return self._grid_args
@@ -188,8 +232,8 @@ class Kernels:
             self._data, self._stride, parts.n, _address(centres_m), centres_m.strides[0] // 8,
             n_drones, t_start_s, t_end_s, drone_speed_mps,
             radius_m + drone_speed_mps * (t_end_s - t_start_s), radius_m, lookahead_m, CELL_M,
-            mask, self._groups - 1, self._block, self._work.shape[1], due, perm, key, count,
-            work, grid, out_i, out_f)
+            mask, self._groups - 1, self._block, self._work.shape[2], due, perm, key, count,
+            work, grid, out_i, out_f, *self._run_on(parts.n, PER_CHUNK_STORED))
         if rays == 0:
             return None
         rows, emitter = self._out_i[:, :rays].copy()
@@ -203,7 +247,8 @@ class Kernels:
         u = np.ascontiguousarray(u, dtype=np.float64)
         body, inv_cos = np.empty((k, 3, 2, per)), np.empty((k, per))
         self._lib.emit_disc(k, per, _address(u), c.prop_radius_m, c.sigma, c.neg_tail, c.two_pi,
-                            _address(body), _address(inv_cos))
+                            _address(body), _address(inv_cos),
+                            *self._run_on(k * per, PER_CHUNK_EMITTED))
         return body, inv_cos
 
     def particle_columns(self, world: np.ndarray, inv_cos: np.ndarray, rotor_hubs_m: np.ndarray,
@@ -218,7 +263,8 @@ class Kernels:
         new = np.empty((pt.N_FIELDS, k * per))
         self._lib.emit_columns(k, per, *(_address(a) for a in arrays), float(birth_step),
                                c.speed_factor, c.inv_2rhoA, c.decay, c.core_factor,
-                               c.inv_rate_s, c.lifetime_s, c.profile, _address(new), k * per)
+                               c.inv_rate_s, c.lifetime_s, c.profile, _address(new), k * per,
+                               *self._run_on(k * per, PER_CHUNK_EMITTED))
         return new
 
     def emit(self, first: int, rotor_hubs_m: np.ndarray, body_rot: np.ndarray,
@@ -236,8 +282,9 @@ class Kernels:
             raise ValueError("the columns to fill must be stored (Particles.reserve)")
         u, body, inv_cos, world = self._emission_buffers(k, per)
         rng.random(out=u)
+        run_on = self._run_on(k * per, PER_CHUNK_EMITTED)
         self._lib.emit_disc(k, per, _address(u), c.prop_radius_m, c.sigma, c.neg_tail, c.two_pi,
-                            _address(body), _address(inv_cos))
+                            _address(body), _address(inv_cos), *run_on)
         np.matmul(body_rot, body.reshape(k, 3, 2 * per), out=world)
         arrays = [np.ascontiguousarray(a, dtype=np.float64)
                   for a in (rotor_hubs_m, rotor_thrust_N, drone_index, drone_thrust_N,
@@ -246,7 +293,7 @@ class Kernels:
                                *(_address(a) for a in arrays), float(birth_step),
                                c.speed_factor, c.inv_2rhoA, c.decay, c.core_factor,
                                c.inv_rate_s, c.lifetime_s, c.profile, self._data + 8 * first,
-                               self._stride)
+                               self._stride, *run_on)
         return self._parts.data[:, first:first + k * per]
 
     def _emission_buffers(self, k: int, per: int) -> tuple[np.ndarray, ...]:
@@ -305,7 +352,8 @@ class Kernels:
         return int(self._counts[0]), int(self._counts[1])
 
 
-def compiled_kernels(parts: Particles) -> Kernels | None:
-    """The compiled kernels for ``parts``, or None if they cannot be built here."""
+def compiled_kernels(parts: Particles, threads: int = 0) -> Kernels | None:
+    """The compiled kernels for ``parts`` (on ``threads``: see :class:`Kernels`), or None if
+    they cannot be built here."""
     library = _library()
-    return None if library is None else Kernels(library, parts)
+    return None if library is None else Kernels(library, parts, threads)

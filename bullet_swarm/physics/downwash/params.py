@@ -196,6 +196,14 @@ class DownwashParams(Section):
     ray_threads: int = option(1, "threads for PyBullet's ray batches (0: all)", lo=0, hi=256)
     """Threads PyBullet may use for ``rayTestBatch`` (1: the machine's cores belong to the
     physics and the other agents; the batches are small)."""
+    kernel_threads: int = option(0, "threads for the compiled particle kernels (0: one plus "
+                                 "one per core other processes leave free, measured)",
+                                 lo=0, hi=16)
+    """Threads the compiled cull and emission may run on (native.py). Their work is cut into
+    chunks by its size alone, so any number gives the same particles, rays and forces. 0: the
+    calling thread plus one per core the other processes leave free, measured every half
+    second as the run goes (machine.FreeCores): a second core helps the large swarms when it
+    is idle and is left alone when another process holds it."""
 
     def __post_init__(self) -> None:
         super().__post_init__()

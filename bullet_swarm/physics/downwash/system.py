@@ -110,7 +110,8 @@ class ParticleSystem:
         self.params = params
         self.rng = np.random.default_rng(seed)
         self.particles = Particles(particle_cap(params, fleet.n))
-        self._kernels = native.compiled_kernels(self.particles) if compiled else None
+        self._kernels = (native.compiled_kernels(self.particles, params.kernel_threads)
+                         if compiled else None)
         if self._kernels is not None:
             self._window, self._compact = self._kernels.window, self._kernels.compact
         else:
@@ -161,6 +162,12 @@ class ParticleSystem:
         self.profile = {"update_s": 0.0, "ray_s": 0.0, "rays": 0, "steps": 0, "windows": 0}
 
     # ----- read-outs -----
+    @property
+    def kernels(self) -> native.Kernels | None:
+        """The compiled kernels it runs (their ``threads`` may be changed between steps: the
+        same numbers on any number), or None: the numpy code."""
+        return self._kernels
+
     @property
     def alive(self) -> int:
         """Number of live particles (born and not yet expired, grounded or absorbed)."""
