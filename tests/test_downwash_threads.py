@@ -79,7 +79,7 @@ def _emission_args(rng):
     quats = rng.normal(size=(k, 4))
     rot = quat_to_rotmat(quats / np.linalg.norm(quats, axis=1, keepdims=True))
     thrust = 0.07 * (1.0 + 0.1 * rng.random(k))
-    hubs = rng.random((k, 3)) + [0.0, 0.0, 0.5]
+    hubs = rng.random((k, 3)) + np.array([0.0, 0.0, 0.5])
     constants = pt.emission_constants(DownwashParams(speed_profile=True),
                                       Airframe().prop_radius_m)
     return (hubs, rot, thrust, np.repeat(np.arange(k // 4), 4),

@@ -18,6 +18,7 @@
 
 #include <math.h>
 #include <pthread.h>
+#include <signal.h>
 #include <stdatomic.h>
 #include <stddef.h>
 #include <stdint.h>
@@ -73,7 +74,9 @@ static void *team_thread(void *arg)
 }
 
 /* run(job, c, thread) for every chunk c in [0, chunks) on up to `threads` threads, this one
-   included (thread 0); a thread that cannot be started leaves its chunks to the others */
+   included (thread 0); a thread that cannot be started leaves its chunks to the others. The
+   helpers start with every signal blocked: a Ctrl-C or SIGTERM reaches the calling thread,
+   whose handler (Python's) sees it when the call returns. */
 static void team_run(ChunkFn run, void *job, int64_t chunks, int64_t threads)
 {
     Team t;
@@ -86,9 +89,15 @@ static void team_run(ChunkFn run, void *job, int64_t chunks, int64_t threads)
     pthread_t ids[MAX_THREADS];
     Worker workers[MAX_THREADS];
     int started[MAX_THREADS] = {0};
-    for (int64_t h = 1; h < threads; h++) {
-        workers[h] = (Worker){&t, h};
-        started[h] = pthread_create(&ids[h], NULL, team_thread, &workers[h]) == 0;
+    if (threads > 1) {
+        sigset_t all, before;
+        sigfillset(&all);
+        pthread_sigmask(SIG_SETMASK, &all, &before);
+        for (int64_t h = 1; h < threads; h++) {
+            workers[h] = (Worker){&t, h};
+            started[h] = pthread_create(&ids[h], NULL, team_thread, &workers[h]) == 0;
+        }
+        pthread_sigmask(SIG_SETMASK, &before, NULL);
     }
     team_work(&t, 0);
     for (int64_t h = 1; h < threads; h++)
