@@ -189,6 +189,69 @@ DOWNWASH_EPISODE_GAP_S = 0.5
 DOWNWASH_AFTERMATH_S = 1.0
 
 
+def downwash_episodes(hit: np.ndarray, dt_s: float) -> list[tuple[int, int]]:
+    """One drone's downwash episodes, ``hit`` (T,) True at ticks with hits: [(first, last)]
+    tick of each, gaps shorter than :data:`DOWNWASH_EPISODE_GAP_S` merged."""
+    ticks = np.nonzero(hit)[0]
+    if ticks.size == 0:
+        return []
+    gap = max(1, round(DOWNWASH_EPISODE_GAP_S / dt_s))
+    breaks = np.nonzero(np.diff(ticks) > gap)[0]
+    return list(zip(np.r_[ticks[0], ticks[breaks + 1]].tolist(),
+                    np.r_[ticks[breaks], ticks[-1]].tolist()))
+
+
+def episode_drops(height_m: np.ndarray, hit: np.ndarray, dt_s: float) -> np.ndarray:
+    """(n,) per drone, the worst drop of ``height_m`` (T, n: its height above a reference)
+    over its downwash episodes (``hit`` (T, n), :func:`downwash_episodes`): from the height
+    at an episode's first hit, or from the reference where the drone was above it then, to
+    the lowest height until :data:`DOWNWASH_AFTERMATH_S` after its last hit; 0 without
+    hits or drop, m."""
+    after = round(DOWNWASH_AFTERMATH_S / dt_s)
+    loss = np.zeros(height_m.shape[1])
+    for a in range(height_m.shape[1]):
+        z = height_m[:, a]
+        for k0, k1 in downwash_episodes(hit[:, a], dt_s):
+            loss[a] = max(loss[a], min(z[k0], 0.0) - z[k0:k1 + after + 1].min())
+    return loss + 0.0  # never -0.0
+
+
+def push_altitude_loss(t_s: np.ndarray, positions_m: np.ndarray, curve_point_m: np.ndarray,
+                       hits: np.ndarray, baseline_positions_m: np.ndarray,
+                       baseline_curve_point_m: np.ndarray, dt_s: float) -> dict:
+    """What the downwash's push costs in altitude: the downwash episodes' loss
+    (:func:`episode_drops`, as :func:`downwash`'s) of the drone's height above its own branch
+    (:func:`reference_height_m`) less that height in the same run without particles (the
+    baseline: the same scenario and seed with ``downwash.enabled`` false, and so without the
+    wake feed-forward). A drop that the drone's own manoeuvre or its loop's tracking makes (a
+    side step off a sloping stretch of the curve, the overshoot where a vertical stretch
+    turns) is in both runs and cancels; a drop that the push makes is not in the baseline.
+    Heights above the branch, not above the ground, so that where the two runs drift apart
+    along a sloping curve (a push delays a drone by a fraction of a second) the curve's own
+    slope is not booked either. What the runs' drift leaves (their avoidance deciding
+    differently once apart) is booked, so the figure is an upper bound of the push's cost.
+
+    ``positions_m``, ``curve_point_m`` (T, n, 3) and ``hits`` (T, n): the run with particles;
+    ``baseline_positions_m``, ``baseline_curve_point_m`` (T, n, 3): the baseline's, same
+    ticks (ValueError otherwise); ``t_s`` (T,). Also ``below_baseline_run_max_m``: the most
+    the drone's height above its branch falls below the baseline's anywhere in the run, hits
+    or not, m."""
+    positions_m = np.asarray(positions_m, float)
+    baseline_positions_m = np.asarray(baseline_positions_m, float)
+    if positions_m.shape != baseline_positions_m.shape:
+        raise ValueError(f"the run and its baseline must have the same ticks and drones, got "
+                         f"{positions_m.shape} and {baseline_positions_m.shape}")
+    above = positions_m[..., 2] - reference_height_m(t_s, positions_m, curve_point_m)
+    base = baseline_positions_m[..., 2] - reference_height_m(t_s, baseline_positions_m,
+                                                             baseline_curve_point_m)
+    gap = above - base  # (T, n): how much higher above its branch than without particles
+    loss = episode_drops(gap, np.asarray(hits) > 0, dt_s)
+    below = np.maximum(-gap, 0.0).max(axis=0, initial=0.0) + 0.0
+    return {"push_altitude_loss_max_m": float(loss.max(initial=0.0)),
+            "push_altitude_loss_per_drone_m": [float(x) for x in loss],
+            "below_baseline_run_max_m": float(below.max(initial=0.0))}
+
+
 def downwash(t_s: np.ndarray, positions_m: np.ndarray, curve_point_m: np.ndarray,
              impulse_Ns: np.ndarray, hits: np.ndarray, dt_s: float, *,
              reference_m: np.ndarray | None = None) -> dict:
@@ -202,26 +265,17 @@ def downwash(t_s: np.ndarray, positions_m: np.ndarray, curve_point_m: np.ndarray
     until ``DOWNWASH_AFTERMATH_S`` after its last hit (worst over episodes), m. Relative to
     the curve, so that a drone that is hit while the curve itself descends is not counted as
     losing altitude; from no higher than the branch, so that a drone hit while above its
-    branch and flown back onto it is not either. ``reference_m`` (T, n): that
-    reference of this log, when the caller has it (as :func:`altitude_loss`'s).
+    branch and flown back onto it is not either. A drop that the drone's own manoeuvre
+    makes during its hits is booked too (a side step off a sloping stretch, the loop's lag
+    at a bend): :func:`push_altitude_loss` measures the push alone, against the same run
+    without particles. ``reference_m`` (T, n): that reference of this log, when the caller
+    has it (as :func:`altitude_loss`'s).
     """
     down = 0.0 - impulse_Ns[..., 2].sum(axis=0)  # (n,); 0.0 - s: never -0.0 in the summary
     hit = hits > 0
-    loss = np.zeros(positions_m.shape[1])
-    gap = max(1, round(DOWNWASH_EPISODE_GAP_S / dt_s))
-    after = round(DOWNWASH_AFTERMATH_S / dt_s)
     ref = (reference_height_m(t_s, positions_m, curve_point_m) if reference_m is None
            else reference_m)
-    for a in range(positions_m.shape[1]):
-        ticks = np.nonzero(hit[:, a])[0]
-        if ticks.size == 0:
-            continue
-        breaks = np.nonzero(np.diff(ticks) > gap)[0]
-        starts = np.r_[ticks[0], ticks[breaks + 1]]
-        ends = np.r_[ticks[breaks], ticks[-1]]
-        z = positions_m[:, a, 2] - ref[:, a]
-        for k0, k1 in zip(starts, ends):
-            loss[a] = max(loss[a], min(z[k0], 0.0) - z[k0:k1 + after + 1].min())
+    loss = episode_drops(positions_m[..., 2] - ref, hit, dt_s)
     return {"downwash_impulse_total_Ns": float(down.sum()),
             "downwash_impulse_per_drone_Ns": [float(x) for x in down],
             "downwash_hit_time_s": float(hit.sum(axis=0).max() * dt_s),
