@@ -682,36 +682,78 @@ def test_particles_expire_reach_the_ground_and_stay_bounded(world, height_m, lif
 
 def test_the_emission_in_place_stores_what_emit_and_append_store():
     """Kernels.emit writes an emission's columns where they are stored (after
-    Particles.reserve has dropped the oldest to make room); particles.emit with the same
-    kernels makes them apart for Particles.append. Both make the same draws and calls on
-    other memory: the same drops, the same state bit for bit, the generator left alike."""
+    Particles.reserve has dropped the oldest to make room), each rotor's hub, attitude and
+    thrust taken from the fleet's state in C; particles.emit, given the hubs, attitudes and
+    thrusts as numpy computes them from the same state (ParticleSystem._emit's other path),
+    makes them apart for Particles.append. Both make the same draws (the birth times, then
+    the disc and the directions): the same drops, the same state to the fields' tolerances
+    (the attitude is the quaternion's polynomial in C, numpy's matrix product on its outer
+    products), the generator left alike. A rotor without thrust emits nothing."""
     from bullet_swarm.physics.downwash import native
     if native.compiled_kernels(Particles(1)) is None:
         pytest.skip("no C compiler")
     rng = np.random.default_rng(5)
-    k, per, cap = 12, 7, 400
+    n, per, cap = 3, 7, 400
+    quats = rng.normal(size=(n, 4))
+    state = np.zeros((n, 13))
+    state[:, 0:3] = rng.random((n, 3)) + [0.0, 0.0, 0.5]
+    state[:, 3:7] = quats / np.linalg.norm(quats, axis=1, keepdims=True)
+    state[:, 7:] = rng.normal(size=(n, 6))                  # (not read by the emission)
+    thrust = 0.07 * (1.0 + 0.1 * rng.random((n, 4)))
+    thrust[1, 2] = 0.0                                      # a failed rotor
+    drone, rotor = np.nonzero(thrust > 0.0)
+    k = len(drone)
+    body = np.stack([CrazyflieParams().rotor_positions_m] * n)
     old = rng.random((pt.N_FIELDS, cap - k * per + 25))         # 25 must go to make room
     stores = [Particles(cap), Particles(cap)]
     for parts in stores:
         parts.append(old)
-    quats = rng.normal(size=(k, 4))
-    rot = quat_to_rotmat(quats / np.linalg.norm(quats, axis=1, keepdims=True))
-    drone = np.repeat(np.arange(k // 4), 4)
-    thrust = 0.07 * (1.0 + 0.1 * rng.random(k))
-    hubs = rng.random((k, 3)) + [0.0, 0.0, 0.5]
-    args = (hubs, rot, thrust, drone, np.repeat(thrust.reshape(-1, 4).sum(axis=1), 4), per,
-            rng.random(k * per), 17, pt.emission_constants(DownwashParams(),
-                                                           CrazyflieParams().prop_radius_m))
+    t0, period, step = 0.25, 8 / 240.0, 17
+    constants = pt.emission_constants(DownwashParams(), CrazyflieParams().prop_radius_m)
     draws = [np.random.default_rng(9), np.random.default_rng(9)]
     kernels = [native.compiled_kernels(parts) for parts in stores]
-    dropped = [stores[0].append(pt.emit(*args, draws[0], kernels[0]))]
+    rot = quat_to_rotmat(state[:, 3:7])[drone]
+    hubs = state[drone, 0:3] + (rot @ body[drone, rotor][:, :, None])[:, :, 0]
+    birth = t0 + period * draws[0].random(k * per)
+    made = pt.emit(hubs, rot, thrust[drone, rotor], drone, thrust.sum(axis=1)[drone], per,
+                   birth, step, constants, draws[0], kernels[0])
+    dropped = [stores[0].append(made)]
     first, gone = stores[1].reserve(k * per)
     dropped.append(gone)
-    written = kernels[1].emit(first, *args, draws[1])
+    written = kernels[1].emit(first, drone, rotor, state, body, thrust, per, t0, period, step,
+                              constants, draws[1])
     assert dropped == [25, 25] and stores[0].n == stores[1].n == cap
     np.testing.assert_array_equal(stores[1].data[:, first:cap], written)
-    np.testing.assert_array_equal(stores[0].data[:, :cap], stores[1].data[:, :cap])
+    assert_same_particles(stores[1].data[:, :cap], stores[0].data[:, :cap])
+    np.testing.assert_array_equal(written[pt.EMITTER], np.repeat(drone, per))
     assert draws[0].random() == draws[1].random()
+
+
+def test_the_emission_comparison_fails_on_a_misplaced_rotor():
+    """The comparison above fails when one rotor's hub is 1 µm off in the numpy emission."""
+    from bullet_swarm.physics.downwash import native
+    if native.compiled_kernels(Particles(1)) is None:
+        pytest.skip("no C compiler")
+    state = np.zeros((1, 13))
+    state[0, 2], state[0, 6] = 1.0, 1.0
+    thrust = np.full((1, 4), 0.07)
+    drone, rotor = np.nonzero(thrust > 0.0)
+    body = CrazyflieParams().rotor_positions_m[None]
+    constants = pt.emission_constants(DownwashParams(), CrazyflieParams().prop_radius_m)
+    stores = [Particles(100), Particles(100)]
+    draws = [np.random.default_rng(2), np.random.default_rng(2)]
+    kernels = [native.compiled_kernels(parts) for parts in stores]
+    hubs = state[drone, 0:3] + body[0, rotor]
+    hubs[3, 0] += 1e-6
+    birth = 0.1 * draws[0].random(4 * 5)
+    stores[0].append(pt.emit(hubs, np.stack([np.eye(3)] * 4), thrust[0], drone,
+                             thrust.sum(axis=1)[drone], 5, birth, 0, constants, draws[0],
+                             kernels[0]))
+    first, _ = stores[1].reserve(4 * 5)
+    kernels[1].emit(first, drone, rotor, state, body, thrust, 5, 0.0, 0.1, 0, constants,
+                    draws[1])
+    with pytest.raises(AssertionError, match="origin"):
+        assert_same_particles(stores[1].data[:, :20], stores[0].data[:, :20])
 
 
 # ----- reproducibility and settings -----

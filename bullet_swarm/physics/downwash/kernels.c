@@ -41,6 +41,23 @@ static double distance_at(double age, double u0, double core, double q, double c
     return u0 * (age < core_t ? age : core_t) + sqrt(beyond > core2 ? beyond : core2) - core;
 }
 
+/* rotations.quat_to_rotmat for one unit quaternion (x, y, z, w): R (body -> world), row-major;
+   the polynomial of rotations.rotmat_sx (numpy sums the quaternion's outer products instead:
+   the same matrix to rounding) */
+static void rotmat(const double *restrict q, double *restrict r)
+{
+    double x = q[0], y = q[1], z = q[2], w = q[3];
+    r[0] = w * w + x * x - y * y - z * z;
+    r[1] = 2.0 * (x * y - w * z);
+    r[2] = 2.0 * (x * z + w * y);
+    r[3] = 2.0 * (x * y + w * z);
+    r[4] = w * w - x * x + y * y - z * z;
+    r[5] = 2.0 * (y * z - w * x);
+    r[6] = 2.0 * (x * z - w * y);
+    r[7] = 2.0 * (y * z + w * x);
+    r[8] = w * w - x * x - y * y + z * z;
+}
+
 /* the pairs of the k particles given with m drones (cand[0, m), or 0 .. m - 1 when cand is
    NULL; centres of stride centre_stride): running minima over the drones of h² (to the path
    left, s in [s1, s1 + len]), |c - x1|², the squared distance from the window's segment
@@ -541,24 +558,77 @@ WIDEST void emit_columns(int64_t k, int64_t per, const double *restrict world,
     }
 }
 
+/* ParticleSystem._emit's whole emission from k rotors (drone[i], rotor[i]), per particles
+   each, in one call: each rotor's hub and attitude from its drone's row of the fleet's state
+   (position 0..2, quaternion xyzw 3..6, rows of stride state_stride), its body-frame position
+   rotor_body (n, 4, 3) and thrust (n, 4) (the drone's jet: the sum of its four), the birth
+   times t0 + period·b from the draws b (k·per, rewritten in place), then
+   particles.disc_and_directions on the draws u (4, k, per) (emit_disc), the attitude product
+   and particles.particle_columns (emit_columns) into out. work: scratch of 13·k·per + 6·k. */
+void emit_rotors(int64_t k, int64_t per, const int64_t *restrict drone,
+                 const int64_t *restrict rotor, const double *restrict state,
+                 int64_t state_stride, const double *restrict rotor_body,
+                 const double *restrict thrust, const double *restrict u,
+                 double *restrict birth, double t0, double period, double birth_step,
+                 double speed_factor, double inv_2rhoA, double decay, double core_factor,
+                 double prop_radius, double sigma, double neg_tail, double two_pi,
+                 double inv_rate, double lifetime, double profile, double *restrict work,
+                 double *restrict out, int64_t out_stride)
+{
+    int64_t kp = k * per;
+    double *restrict body = work, *restrict inv_cos = work + 6 * kp;
+    double *restrict world = work + 7 * kp, *restrict hubs = work + 13 * kp;
+    double *restrict thr = hubs + 3 * k, *restrict emitted_by = thr + k;
+    double *restrict drone_thrust = emitted_by + k;
+    for (int64_t e = 0; e < kp; e++) birth[e] = t0 + period * birth[e];
+    emit_disc(k, per, u, prop_radius, sigma, neg_tail, two_pi, body, inv_cos);
+    for (int64_t i = 0; i < k; i++) {
+        int64_t j = drone[i];
+        const double *s = state + j * state_stride, *b = rotor_body + 12 * j + 3 * rotor[i];
+        const double *t = thrust + 4 * j;
+        double r[9];
+        rotmat(s + 3, r);
+        for (int c = 0; c < 3; c++)             /* pos + R·b, as numpy: the product first */
+            hubs[3 * i + c] = s[c] + (r[3 * c] * b[0] + r[3 * c + 1] * b[1]
+                                      + r[3 * c + 2] * b[2]);
+        thr[i] = t[rotor[i]];
+        emitted_by[i] = (double)j;
+        drone_thrust[i] = t[0] + t[1] + t[2] + t[3];
+        /* the body-frame offsets and directions (3, 2·per) turned to the world frame */
+        const double *restrict bi = body + i * 6 * per;
+        double *restrict wi = world + i * 6 * per;
+        for (int c = 0; c < 3; c++)
+            for (int64_t col = 0; col < 2 * per; col++)
+                wi[c * 2 * per + col] = r[3 * c] * bi[col] + r[3 * c + 1] * bi[2 * per + col]
+                                        + r[3 * c + 2] * bi[4 * per + col];
+    }
+    emit_columns(k, per, world, inv_cos, hubs, thr, emitted_by, drone_thrust, birth,
+                 birth_step, speed_factor, inv_2rhoA, decay, core_factor, inv_rate, lifetime,
+                 profile, out, out_stride);
+}
+
 /* the rays' outcome, as system.py computes it in numpy (hits.rotor_disc_of,
    hits.rotor_impulse_Ns, hits.absorbed_impulse_Ns and hits.per_drone): for each ray a
    (storage order) that struck a body (uid >= 0) the particle at rows[a] is absorbed
    (DEATH_T, CHECK_T, FATE := -inf, inf, ABSORBED); if the body is a drone (drone_of[uid] >= 0)
    its impulse at the hit point (k rows of 3) is summed into that drone's impulse and moment
-   (n, 3) and hits (n). A hit within a rotor disc (hubs (n, 4, 3), axis (n, 3), disc radius²
-   (n)) gives the rotor's thrust change, -gain[j, r]·m·sign·axis (sign +1 when the particle
-   flows into the disc from above), when rotor_model is set; any other hit the absorbed
-   momentum m·(v_particle - v_point). tally: drone hits, ground, other bodies. */
+   (n, 3) and hits (n). The drones' state is the fleet's rows (position 0..2, quaternion xyzw
+   3..6, angular velocity 10..12, stride state_stride), their velocities vel (stride
+   vel_stride). When rotor_model is set, a hit within a rotor disc (hubs pos + R·rotor_body
+   (n, 4, 3), axis R's third column, disc radius² disc_r2 (n), as ParticleSystem._discs makes
+   them) gives the rotor's thrust change, -gain·v_i·m·sign·axis with v_i = sqrt(T/(2ρA)) from
+   the rotor's thrust (n, 4) and inv_2rhoA (n) (sign +1 when the particle flows into the disc
+   from above); any other hit the absorbed momentum m·(v_particle - v_point). tally: drone
+   hits, ground, other bodies. */
 void absorb(int64_t k, const int64_t *restrict uid, const double *restrict hit,
             const int64_t *restrict rows, const double *restrict end,
             const double *restrict s_end, const int64_t *restrict drone_of, int64_t n_uids,
             int64_t ground, double *restrict data, int64_t stride, int64_t n_drones,
-            const double *restrict centres, const double *restrict vel,
-            const double *restrict omega, double *restrict impulse, double *restrict moment,
+            const double *restrict state, int64_t state_stride, const double *restrict vel,
+            int64_t vel_stride, double *restrict impulse, double *restrict moment,
             int64_t *restrict count, int64_t *restrict tally, int64_t rotor_model,
-            const double *restrict hubs, const double *restrict axis,
-            const double *restrict disc_r2, const double *restrict gain)
+            const double *restrict rotor_body, const double *restrict thrust,
+            const double *restrict inv_2rhoA, const double *restrict disc_r2, double gain)
 {
     for (int64_t j = 0; j < 3 * n_drones; j++) impulse[j] = moment[j] = 0.0;
     for (int64_t j = 0; j < n_drones; j++) count[j] = 0;
@@ -587,22 +657,28 @@ void absorb(int64_t k, const int64_t *restrict uid, const double *restrict hit,
         double core = data[CORE * stride + row], momentum = data[MOMENTUM * stride + row];
         double ratio = core / (s_hit > 1e-12 ? s_hit : 1e-12);          /* speed_at */
         double mass = momentum / (data[U0 * stride + row] * (ratio < 1.0 ? ratio : 1.0));
+        const double *sj = state + j * state_stride;
         for (int c = 0; c < 3; c++) {
-            r[c] = x[c] - centres[3 * j + c];
-            w[c] = omega[3 * j + c];
+            r[c] = x[c] - sj[c];
+            w[c] = sj[10 + c];
         }
         double wr[3] = {w[1] * r[2] - w[2] * r[1], w[2] * r[0] - w[0] * r[2],
                         w[0] * r[1] - w[1] * r[0]};
         for (int c = 0; c < 3; c++) {
-            v[c] = vel[3 * j + c] + wr[c];
+            v[c] = vel[j * vel_stride + c] + wr[c];
             p[c] = momentum * d[c] - mass * v[c];
         }
         if (rotor_model) {
-            const double *n_ax = axis + 3 * j;
+            double rot[9];
+            rotmat(sj + 3, rot);
+            double n_ax[3] = {rot[2], rot[5], rot[8]};
             int64_t disc = -1;
             for (int64_t q = 0; q < 4 && disc < 0; q++) {
-                const double *h = hubs + 12 * j + 3 * q;
-                double e[3] = {x[0] - h[0], x[1] - h[1], x[2] - h[2]};
+                const double *b = rotor_body + 12 * j + 3 * q;
+                double e[3];
+                for (int c = 0; c < 3; c++)     /* x - (pos + R·b), the product first */
+                    e[c] = x[c] - (sj[c] + (rot[3 * c] * b[0] + rot[3 * c + 1] * b[1]
+                                            + rot[3 * c + 2] * b[2]));
                 double along = e[0] * n_ax[0] + e[1] * n_ax[1] + e[2] * n_ax[2];
                 if (e[0] * e[0] + e[1] * e[1] + e[2] * e[2] - along * along <= disc_r2[j])
                     disc = q;
@@ -610,7 +686,9 @@ void absorb(int64_t k, const int64_t *restrict uid, const double *restrict hit,
             if (disc >= 0) {
                 /* p currently holds the relative momentum m·(v_particle - v_point) */
                 double inflow = p[0] * n_ax[0] + p[1] * n_ax[1] + p[2] * n_ax[2];
-                double loss = -gain[4 * j + disc] * mass * (inflow < 0.0 ? 1.0 : -1.0);
+                double t = thrust[4 * j + disc];
+                double v_i = sqrt((t > 0.0 ? t : 0.0) * inv_2rhoA[j]);
+                double loss = -(gain * v_i) * mass * (inflow < 0.0 ? 1.0 : -1.0);
                 for (int c = 0; c < 3; c++) p[c] = loss * n_ax[c];
             }
         }

@@ -29,6 +29,7 @@ from __future__ import annotations
 import ctypes
 import platform
 from importlib import resources
+from typing import NamedTuple
 
 import numpy as np
 
@@ -37,7 +38,6 @@ from bullet_swarm.compiled import address as _address
 from bullet_swarm.physics.downwash import particles as pt
 from bullet_swarm.physics.downwash import cull
 from bullet_swarm.physics.downwash.cull import Culled, Rays
-from bullet_swarm.physics.downwash.hits import RotorDiscs
 from bullet_swarm.physics.downwash.particles import Particles
 
 _FLAGS = ["-O3", "-fno-math-errno", "-fno-trapping-math", "-ffp-contract=off"]
@@ -105,8 +105,12 @@ def _build() -> ctypes.CDLL:
     lib.emit_columns.restype = None
     lib.compact.argtypes = [ptr, i64, i64, f64, ptr, ptr, ptr]
     lib.compact.restype = i64
+    lib.emit_rotors.argtypes = [i64, i64, ptr, ptr, ptr, i64, ptr, ptr, ptr, ptr, f64, f64, f64,
+                                f64, f64, f64, f64, f64, f64, f64, f64, f64, f64, f64, ptr,
+                                ptr, i64]
+    lib.emit_rotors.restype = None
     lib.absorb.argtypes = [i64, ptr, ptr, ptr, ptr, ptr, ptr, i64, i64, ptr, i64, i64, ptr,
-                           ptr, ptr, ptr, ptr, ptr, ptr, i64, ptr, ptr, ptr, ptr]
+                           i64, ptr, i64, ptr, ptr, ptr, ptr, i64, ptr, ptr, ptr, ptr, f64]
     lib.absorb.restype = None
     return lib
 
@@ -124,12 +128,25 @@ def _rows(array: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(array, dtype=np.float64)
 
 
+class RotorModel(NamedTuple):
+    """What :meth:`Kernels.absorb` makes the drones' rotor discs from (as
+    ``ParticleSystem._discs`` makes hits.RotorDiscs, in the window's state): each rotor's
+    body-frame position (n, 4, 3) m and thrust (n, 4) N, 1/(2ρA) (n,) 1/(kg/m) and the disc
+    radius squared (n,) m² of each drone's propeller, and 2κ (params.rotor_inflow_gain)."""
+
+    body_m: np.ndarray
+    thrust_N: np.ndarray
+    inv_2rhoA: np.ndarray
+    radius2_m2: np.ndarray
+    gain: float
+
+
 class Kernels:
     """The compiled twins of the numpy code, for the particles ``parts``: :meth:`window`
     (``cull.window``), :meth:`disc_and_directions` and :meth:`particle_columns` (the steps of
-    ``particles.emit``; :meth:`emit` all of it, in place), :meth:`absorb` (the rays' outcome
-    in ``ParticleSystem._hit``) and :meth:`compact` (``Particles.compact``); same arguments
-    and results. The scratch buffers are sized by the capacity, and the state's address and
+    ``particles.emit``; :meth:`emit` all of it from the fleet's state, in place),
+    :meth:`absorb` (the rays' outcome in ``ParticleSystem._hit``) and :meth:`compact`
+    (``Particles.compact``); the same results. The scratch buffers are sized by the capacity, and the state's address and
     row stride are kept (``Particles`` never reallocates ``data``)."""
 
     def __init__(self, library: ctypes.CDLL, parts: Particles) -> None:
@@ -160,7 +177,8 @@ class Kernels:
                                   _address(self._counts))
         self._data = _address(parts.data)
         self._grid_n = -1
-        self._emission_size = 0
+        self._emission_size = -1
+        self._emission_buffers(1, 1)
 
     def _grid(self, n_drones: int) -> tuple[int, int]:
         """(bucket mask, address of the grid's int64 arrays, the bucket counts first) for n
@@ -221,62 +239,76 @@ class Kernels:
                                c.inv_rate_s, c.lifetime_s, c.profile, _address(new), k * per)
         return new
 
-    def emit(self, first: int, rotor_hubs_m: np.ndarray, body_rot: np.ndarray,
-             rotor_thrust_N: np.ndarray, drone_index: np.ndarray, drone_thrust_N: np.ndarray,
-             per_rotor: int, birth_time_s: np.ndarray, birth_step: int,
-             c: pt.EmissionConstants, rng: np.random.Generator) -> np.ndarray:
-        """``particles.emit``, its k·per_rotor columns written straight into the state from
-        column ``first`` (stored already: ``Particles.reserve``) instead of made apart: the
-        same draws from ``rng``, the same attitude product (numpy's matmul) and the same
-        numbers, through buffers kept between calls (a fresh array of this size is new memory
-        each time, whose pages the kernel zeroes: ~1/3 of the emission's time at 1024
-        drones). Returns the columns written, (N_FIELDS, k·per_rotor), a view of the state."""
-        k, per = len(rotor_thrust_N), per_rotor
+    def emit(self, first: int, drone: np.ndarray, rotor: np.ndarray, state: np.ndarray,
+             rotor_body_m: np.ndarray, thrust_N: np.ndarray, per_rotor: int, t_start_s: float,
+             period_s: float, birth_step: int, c: pt.EmissionConstants,
+             rng: np.random.Generator) -> np.ndarray:
+        """``particles.emit`` from rotors ``rotor`` (k,) of drones ``drone`` (k,),
+        ``per_rotor`` each, born at t_start + period·U(0, 1): each rotor's hub and attitude
+        from its drone's row of the fleet's ``state`` (n, 13) (models.base.StepState's layout),
+        its body-frame position ``rotor_body_m`` (n, 4, 3) and thrust ``thrust_N`` (n, 4) (the
+        drone's jet, the sum of its four), as ParticleSystem._emit gives them to the numpy
+        code, in one call. The same draws from ``rng`` (the birth times, then the disc and
+        the directions) and the same numbers to rounding (the attitude as the quaternion's
+        polynomial, its products in C), written straight into the state from column
+        ``first`` (stored already: ``Particles.reserve``), through buffers kept between calls
+        (a fresh array is new memory each time, whose pages the kernel zeroes). Returns the
+        columns written, (N_FIELDS, k·per_rotor), a view of the state."""
+        k, per = len(drone), per_rotor
         if first < 0 or first + k * per > self._parts.n:
             raise ValueError("the columns to fill must be stored (Particles.reserve)")
-        u, body, inv_cos, world = self._emission_buffers(k, per)
+        birth, u = self._emission_buffers(k, per)
+        rng.random(out=birth)
         rng.random(out=u)
-        self._lib.emit_disc(k, per, _address(u), c.prop_radius_m, c.sigma, c.neg_tail, c.two_pi,
-                            _address(body), _address(inv_cos))
-        np.matmul(body_rot, body.reshape(k, 3, 2 * per), out=world)
-        arrays = [np.ascontiguousarray(a, dtype=np.float64)
-                  for a in (rotor_hubs_m, rotor_thrust_N, drone_index, drone_thrust_N,
-                            birth_time_s)]
-        self._lib.emit_columns(k, per, _address(world), _address(inv_cos),
-                               *(_address(a) for a in arrays), float(birth_step),
-                               c.speed_factor, c.inv_2rhoA, c.decay, c.core_factor,
-                               c.inv_rate_s, c.lifetime_s, c.profile, self._data + 8 * first,
-                               self._stride)
+        state = np.ascontiguousarray(state, dtype=np.float64)
+        drone = np.ascontiguousarray(drone, dtype=np.int64)
+        rotor = np.ascontiguousarray(rotor, dtype=np.int64)
+        body = np.ascontiguousarray(rotor_body_m, dtype=np.float64)
+        thrust = np.ascontiguousarray(thrust_N, dtype=np.float64)
+        birth_at, u_at, work_at = self._emission_addresses
+        self._lib.emit_rotors(k, per, _address(drone), _address(rotor), _address(state),
+                              state.shape[1], _address(body), _address(thrust), u_at,
+                              birth_at, t_start_s, period_s, float(birth_step), c.speed_factor,
+                              c.inv_2rhoA, c.decay, c.core_factor, c.prop_radius_m, c.sigma,
+                              c.neg_tail, c.two_pi, c.inv_rate_s, c.lifetime_s, c.profile,
+                              work_at, self._data + 8 * first, self._stride)
         return self._parts.data[:, first:first + k * per]
 
-    def _emission_buffers(self, k: int, per: int) -> tuple[np.ndarray, ...]:
-        """The draws (4, k, per), offsets and directions (k, 3, 2, per), 1/cos θ (k, per) and
-        the world-frame product (k, 3, 2·per) of an emission: views of buffers grown to the
-        largest emission so far."""
+    def _emission_buffers(self, k: int, per: int) -> tuple[np.ndarray, np.ndarray]:
+        """The birth draws (k·per,) and the disc's and directions' draws (4·k·per,) of an
+        emission: views of buffers grown to the largest emission so far, whose addresses (and
+        the C's scratch's: 13·k·per + 6·k) are kept in ``_emission_addresses``."""
         size = k * per
         if size > self._emission_size:
-            self._emission_flat = tuple(np.empty(rows * size) for rows in (4, 6, 1, 6))
+            self._emission_flat = (np.empty(size), np.empty(4 * size), np.empty(19 * size))
+            self._emission_addresses = tuple(_address(a) for a in self._emission_flat)
             self._emission_size = size
-        u, body, inv_cos, world = (flat[:rows * size] for flat, rows
-                                   in zip(self._emission_flat, (4, 6, 1, 6)))
-        return (u.reshape(4, k, per), body.reshape(k, 3, 2, per), inv_cos.reshape(k, per),
-                world.reshape(k, 3, 2 * per))
+        birth, u, _ = self._emission_flat
+        return birth[:size], u[:4 * size]
 
     def absorb(self, uid: np.ndarray, hit_m: np.ndarray, rays: Rays, drone_of: np.ndarray,
-               ground_uid: int, centres_m: np.ndarray, vel_mps: np.ndarray,
-               omega_radps: np.ndarray, rotors: RotorDiscs | None = None
+               ground_uid: int, state: np.ndarray, vel_mps: np.ndarray | None = None,
+               rotors: RotorModel | None = None
                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """The rays' outcome (body ``uid`` (k,), −1 for none, at ``hit_m`` (3, k)): marks the
         particles that struck a body absorbed and returns their impulses summed per drone
         (impulse (n, 3), moment (n, 3), hits (n,)) and how many struck a drone, the ground
         and other bodies (3,), as system.py computes them in numpy. ``drone_of`` maps a body
-        uid to its drone (−1: not a drone); the drones' centres, velocities and angular
-        velocities are (n, 3). ``rotors``: the drones' rotor discs (hits.RotorDiscs), whose
-        hits give the rotor's thrust change; None: every hit is absorbed as by a plate."""
-        k, n = len(uid), len(centres_m)
+        uid to its drone (−1: not a drone); the drones' centres, attitudes and angular
+        velocities are rows of the fleet's ``state`` (n, 13) (models.base.StepState's
+        layout), their velocities ``vel_mps`` (n, 3) (None: the state's). ``rotors``: what
+        the rotor discs are made from (:class:`RotorModel`), whose hits give the rotor's
+        thrust change; None: every hit is absorbed as by a plate."""
+        k = len(uid)
+        state = np.ascontiguousarray(state, dtype=np.float64)
+        n = len(state)
         uid = np.ascontiguousarray(uid, dtype=np.int64)
         hit_rows = np.ascontiguousarray(hit_m.T, dtype=np.float64)
-        state = [_rows(a) for a in (centres_m, vel_mps, omega_radps)]
+        if vel_mps is None:          # the state's own rows, from column 7
+            vel_at, vel_stride = _address(state) + 8 * 7, state.shape[1]
+        else:
+            vel_mps = _rows(vel_mps)
+            vel_at, vel_stride = _address(vel_mps), 3
         impulse, moment = np.empty((n, 3)), np.empty((n, 3))
         count, tally = np.empty(n, dtype=np.int64), np.empty(3, dtype=np.int64)
         rows, end, s_end = (np.ascontiguousarray(a) for a in (rays.rows, rays.end_m,
@@ -284,16 +316,15 @@ class Kernels:
         # (the arrays stay referenced here for the call's duration)
         discs = (None if rotors is None else
                  [np.ascontiguousarray(a, dtype=np.float64) for a in
-                  (rotors.hubs_m, rotors.axis, rotors.radius2_m2, rotors.gain_mps)])
-        disc_args = ((0, None, None, None, None) if discs is None
-                     else (1, *(_address(a) for a in discs)))
+                  (rotors.body_m, rotors.thrust_N, rotors.inv_2rhoA, rotors.radius2_m2)])
+        disc_args = ((0, None, None, None, None, 0.0) if discs is None
+                     else (1, *(_address(a) for a in discs), rotors.gain))
         self._lib.absorb(k, _address(uid), _address(hit_rows), _address(rows), _address(end),
-                         _address(s_end), _address(drone_of),
-                         len(drone_of), ground_uid, self._data, self._stride, n,
-                         *(_address(a) for a in state), _address(impulse), _address(moment),
+                         _address(s_end), _address(drone_of), len(drone_of), ground_uid,
+                         self._data, self._stride, n, _address(state), state.shape[1],
+                         vel_at, vel_stride, _address(impulse), _address(moment),
                          _address(count), _address(tally), *disc_args)
         return impulse, moment, count, tally
-
 
     def compact(self) -> tuple[int, int]:
         """``Particles.compact``."""

@@ -150,6 +150,7 @@ class ParticleSystem:
         self._emit_end = -1
         self._wrench: Wrench = None            # this window's (forces_N, torques_Nm), world
         self._window_rot: np.ndarray | None = None     # the drones' attitudes at its start
+        self._window_thrust: np.ndarray | None = None  # and their rotors' thrusts (n, 4) N
         n = fleet.n
         self._tick_impulse = np.zeros((n, 3))
         self._tick_hits = np.zeros(n, dtype=np.int64)
@@ -223,9 +224,10 @@ class ParticleSystem:
         steps = period - step_index % period               # aligned on the step index
         self._window_end = step_index + steps
         self._window_rot = None
+        self._window_thrust = None
         t_start = step_index * dt
         t_end = t_start + steps * dt
-        pos, quats = state.positions_m, state.quaternions_xyzw
+        pos = state.positions_m
         twist = (state.velocities_mps, state.angular_velocities_radps)
         # In moving air the particles are stored in the air's frame (origins o − D(t_birth),
         # D = ∫W, wind.py): there they still move on straight lines, so the cull runs
@@ -252,7 +254,7 @@ class ParticleSystem:
             expired, grounded = self._compact()
             self.removed["expired"] += expired
             self.removed["ground"] += grounded
-            self._emit(pos, quats, step_index, t_start, emit_steps * dt)
+            self._emit(state, step_index, t_start, emit_steps * dt)
         parts.time_s = t_end
         if air is not None:
             parts.drift_m, parts.air_mps = drift[1], moved / (t_end - t_start)
@@ -265,7 +267,7 @@ class ParticleSystem:
         if air is not None:
             rays = rays._replace(start_m=rays.start_m + drift[0][:, None],
                                  end_m=rays.end_m + drift[1][:, None])
-        struck = self._hit(pos, quats, twist, rays)
+        struck = self._hit(state, twist, air is not None, rays)
         if struck is None:
             return
         impulse, moment, count = struck
@@ -294,8 +296,9 @@ class ParticleSystem:
         if (self._prev_pos is not None and self._prev_step is not None
                 and step_index > self._prev_step):
             gap = pos - self._prev_pos
-            x, y, z = gap[:, 0], gap[:, 1], gap[:, 2]
-            largest = math.sqrt(float((x * x + y * y + z * z).max()))
+            gap *= gap
+            # (the sum of each row's three squares in order: the same as x² + y² + z²)
+            largest = math.sqrt(float(gap.sum(axis=1).max()))
             fastest = largest / ((step_index - self._prev_step) * self.dt_s)
             v = self._speed_bound
             if 1.5 * fastest > v:
@@ -305,22 +308,21 @@ class ParticleSystem:
                 self._speed_bound = max(self._speed_floor, min(v, 2.0 * fastest))
         self._prev_pos, self._prev_step = pos, step_index
 
-    def _emit(self, pos: np.ndarray, quats: np.ndarray, step_index: int, t_start: float,
+    def _emit(self, state: StepState, step_index: int, t_start: float,
               period_s: float) -> None:
         self._credit += self.params.emission_rate_hz * period_s
         per_rotor = int(self._credit)
         self._credit -= per_rotor
         if per_rotor == 0:
             return
-        thrust = self.fleet.rotor_thrusts_N()                          # (n, 4)
+        thrust = self._thrusts()                                          # (n, 4)
         drone, rotor = np.nonzero(thrust > 0.0)
         if len(drone) == 0:
             return
-        rot_all = self._rotations(quats)
         parts, kernels = self.particles, self._kernels
         total = len(drone) * per_rotor
         # compiled: the columns are written where they are stored (the oldest dropped first,
-        # as append does); else made, then appended
+        # as append does), from the state in one call; else made, then appended
         direct = kernels is not None and total <= parts.capacity
         if direct:
             first, dropped = parts.reserve(total)
@@ -337,17 +339,20 @@ class ParticleSystem:
             else:
                 drone_k, rotor_k = drone, rotor
             k = 0 if kind is None else kind
-            rot = rot_all[drone_k]
+            if direct and kernels is not None:
+                kernels.emit(column, drone_k, rotor_k, state.raw, self._rotor_body, thrust,
+                             per_rotor, t_start, period_s, step_index,
+                             self._kind_emission[k], self.rng)
+                column += len(drone_k) * per_rotor
+                continue
+            pos = state.positions_m
+            rot = self._rotations(state.quaternions_xyzw)[drone_k]
             hubs = pos[drone_k] + (rot @ self._kind_rotors[k][rotor_k][:, :, None])[:, :, 0]
             # random emission times over the period: a continuous stream, not sheets
             birth = t_start + period_s * self.rng.random(len(drone_k) * per_rotor)
-            args = (hubs, rot, thrust[drone_k, rotor_k], drone_k, thrust.sum(axis=1)[drone_k],
-                    per_rotor, birth, step_index, self._kind_emission[k], self.rng)
-            if direct and kernels is not None:
-                kernels.emit(column, *args)
-                column += len(drone_k) * per_rotor
-            else:
-                batches.append(emit(*args, kernels))
+            batches.append(emit(hubs, rot, thrust[drone_k, rotor_k], drone_k,
+                                thrust.sum(axis=1)[drone_k], per_rotor, birth, step_index,
+                                self._kind_emission[k], self.rng, kernels))
         if direct:
             new = parts.data[:, first:first + total]
         else:
@@ -357,6 +362,13 @@ class ParticleSystem:
         if not direct:
             self.removed["capped"] += parts.append(new)
         self.emitted += new.shape[1]
+
+    def _thrusts(self) -> np.ndarray:
+        """The rotors' thrusts (n, 4) N during the step before the window: read from the
+        fleet once a window, for the emission and the rotor discs."""
+        if self._window_thrust is None:
+            self._window_thrust = self.fleet.rotor_thrusts_N()
+        return self._window_thrust
 
     def _rotations(self, quats: np.ndarray) -> np.ndarray:
         """The drones' rotation matrices (n, 3, 3) from ``quats``, the attitudes at the
@@ -373,31 +385,34 @@ class ParticleSystem:
         assert self._rotor_body is not None         # a fleet with rotors has their positions
         rot = self._rotations(quats)                                     # (n, 3, 3)
         hubs = pos[:, None, :] + np.einsum("nij,nrj->nri", rot, self._rotor_body)
-        v_i = np.sqrt(np.maximum(self.fleet.rotor_thrusts_N(), 0.0) * self._inv_2rhoA[:, None])
+        v_i = np.sqrt(np.maximum(self._thrusts(), 0.0) * self._inv_2rhoA[:, None])
         return hits.RotorDiscs(hubs, rot[:, :, 2], self._disc_r2,
                                2.0 * self.params.rotor_inflow_gain * v_i)
 
-    def _hit(self, pos: np.ndarray, quats: np.ndarray, twist: tuple[np.ndarray, np.ndarray],
+    def _hit(self, state: StepState, twist: tuple[np.ndarray, np.ndarray], moving_air: bool,
              rays: cull.Rays):
         """Ray tests and impulses for the particles the cull found (cull.py), with the drones
-        at ``pos`` (n, 3), attitude ``quats`` (n, 4), moving at ``twist`` (velocities, angular
-        velocities (n, 3)). Returns the window's impulse (n, 3), its moment about the centres
-        of mass (n, 3) and the hits (n,) per drone, or None when nothing hit a drone. Vectors
-        are (3, k) rows."""
+        in ``state`` (their centres and attitudes), moving at ``twist`` (velocities, relative
+        to the air when ``moving_air``, and angular velocities (n, 3)). Returns the window's
+        impulse (n, 3), its moment about the centres of mass (n, 3) and the hits (n,) per
+        drone, or None when nothing hit a drone. Vectors are (3, k) rows."""
         d, n, emitter = self.particles.data, self.fleet.n, rays.emitter
+        pos = state.positions_m
         t_ray = time.process_time()
         uid, hit_pos = hits.cast(rays.start_m, rays.end_m, self._body_uid[emitter],
                                  pos[emitter].T, self._cull_radius, self._client,
                                  self.params.ray_threads)
         self.profile["ray_s"] += time.process_time() - t_ray
         self.profile["rays"] += len(uid)
-        if not (uid >= 0).any():
+        if uid.max() < 0:
             return None
-        discs = self._discs(pos, quats)
         if self._kernels is not None:
+            rotors = (native.RotorModel(self._rotor_body, self._thrusts(), self._inv_2rhoA,
+                                        self._disc_r2, 2.0 * self.params.rotor_inflow_gain)
+                      if self.params.rotor_model else None)
             window_impulse, moment, count, tally = self._kernels.absorb(
-                uid, hit_pos, rays, self._uid_to_drone, self.world.ground_id, pos, *twist,
-                discs)
+                uid, hit_pos, rays, self._uid_to_drone, self.world.ground_id, state.raw,
+                twist[0] if moving_air else None, rotors)
             self.removed["hit"] += int(tally[0])
             self.removed["ground"] += int(tally[1])
             self.removed["obstacle"] += int(tally[2])
@@ -407,6 +422,7 @@ class ParticleSystem:
             struck = np.flatnonzero(uid >= 0)
             if len(struck) == 0:
                 return None
+            discs = self._discs(pos, state.quaternions_xyzw)
             # absorbed by whatever it strikes first: dead from now on, never looked at again
             d[DEATH_T:FATE + 1, rays.rows[struck]] = _ABSORBED_ROWS
             uid = uid[struck]
