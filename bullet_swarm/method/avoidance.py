@@ -406,7 +406,9 @@ def right_hand_bias(p_m: np.ndarray, tangent: np.ndarray, config: AvoidanceConfi
         # few agents: every pair (cheaper than the tree), the same distances and pairs
         gap = p_m[None, :, :2] - p_m[:, None, :2]  # from i to j
         apart = length(gap)
-        i, j = np.nonzero((apart < config.right_hand_range_m) & ~np.eye(n, dtype=bool))
+        near = apart < config.right_hand_range_m
+        np.fill_diagonal(near, False)              # (not its own neighbour)
+        i, j = np.nonzero(near)
         rel, dist = gap[i, j], apart[i, j]
     elif view is None:
         # the pairs within range horizontally (k-d tree), each seen from both of its agents
@@ -428,6 +430,7 @@ def right_hand_bias(p_m: np.ndarray, tangent: np.ndarray, config: AvoidanceConfi
     # Fade the rule out as the heading turns vertical (|horizontal tangent| -> 0).
     strength = (config.right_hand_mps * closest
                 * np.minimum(np.maximum(norm / 0.3, 0.0), 1.0))  # np.clip's numbers
-    right = np.column_stack([heading[:, 1], -heading[:, 0]])  # heading rotated by −90°
-    out[:, :2] = strength[:, None] * right
+    # the heading rotated by −90°: (h_y, −h_x)
+    np.multiply(strength, heading[:, 1], out=out[:, 0])
+    np.multiply(strength, -heading[:, 0], out=out[:, 1])
     return out

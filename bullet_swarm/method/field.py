@@ -221,11 +221,13 @@ def horizon_reference(curve, p_m: np.ndarray, t_s: float, n_steps: int, dt_s: fl
 
     The closest point is searched globally at the measured position (k = 0) and refined from
     the previous step's s* along the horizon."""
-    p = np.atleast_2d(np.asarray(p_m, float))
+    p = np.asarray(p_m, float)
+    if p.ndim < 2:                  # one point
+        p = p.reshape(1, -1)
     n = p.shape[0]
     bufs = _horizon_buffers(curve, int(n_steps), n)
     bufs.args[0][:] = p
-    bufs.args[1][:] = np.broadcast_to(np.asarray(direction, float), (n,))
+    bufs.args[1][:] = direction     # (a number or (n,): numpy broadcasts the assignment)
     for a, value in zip(bufs.args[2:], (t_s, dt_s, v_r_mps, k_f_per_m)):
         a[0] = value
     bufs.evaluate()
