@@ -129,13 +129,12 @@ def _rows(array: np.ndarray) -> np.ndarray:
 
 
 class RotorModel(NamedTuple):
-    """What :meth:`Kernels.absorb` makes the drones' rotor discs from (as
-    ``ParticleSystem._discs`` makes hits.RotorDiscs, in the window's state): each rotor's
-    body-frame position (n, 4, 3) m and thrust (n, 4) N, 1/(2ρA) (n,) 1/(kg/m) and the disc
-    radius squared (n,) m² of each drone's propeller, and 2κ (params.rotor_inflow_gain)."""
+    """What :meth:`Kernels.absorb` makes the drones' rotor discs from, with the window's
+    state and thrusts (as ``ParticleSystem._discs`` makes hits.RotorDiscs): each rotor's
+    body-frame position (n, 4, 3) m, 1/(2ρA) (n,) 1/(kg/m) and the disc radius squared (n,)
+    m² of each drone's propeller, and 2κ (params.rotor_inflow_gain)."""
 
     body_m: np.ndarray
-    thrust_N: np.ndarray
     inv_2rhoA: np.ndarray
     radius2_m2: np.ndarray
     gain: float
@@ -177,19 +176,24 @@ class Kernels:
                                   _address(self._counts))
         self._data = _address(parts.data)
         self._grid_n = -1
+        self._absorbed_n = -1
+        self._drone_of: np.ndarray | None = None
+        self._rotors: RotorModel | None = None
+        self._rotor_body: np.ndarray | None = None
         self._emission_size = -1
         self._emission_buffers(1, 1)
 
     def _grid(self, n_drones: int) -> tuple[int, int]:
-        """(bucket mask, address of the grid's int64 arrays, the bucket counts first) for n
-        drones: 2n buckets or more (a power of two, at least 64), allocated once per fleet
-        size."""
+        """(bucket mask, address of the grid's int64 arrays, the bucket counts first, address
+        of the centres' copy (n, 3)) for n drones: 2n buckets or more (a power of two, at
+        least 64), allocated once per fleet size."""
         if n_drones != self._grid_n:
             buckets = 64
             while buckets < 2 * n_drones:
                 buckets *= 2
             self._grid_i = np.empty(buckets + 1 + 3 * n_drones, dtype=np.int64)
-            self._grid_args = (buckets - 1, _address(self._grid_i))
+            self._centres = np.empty((n_drones, 3))
+            self._grid_args = (buckets - 1, _address(self._grid_i), _address(self._centres))
             self._grid_n = n_drones
         return self._grid_args
 
@@ -198,13 +202,12 @@ class Kernels:
                lookahead_m: float = cull.LOOKAHEAD_M) -> Culled:
         """:func:`cull.window` (the centres (n, 3) may be a view, as the fleet's step state's)."""
         parts = self._parts
-        centres_m = _rows(centres_m)
         n_drones = len(centres_m)
-        mask, grid = self._grid(n_drones)
+        mask, grid, centres = self._grid(n_drones)
+        self._centres[...] = centres_m          # (a view's rows copied into the kept buffer)
         due, perm, key, count, work, out_i, out_f = self._pointers
         rays = self._lib.cull_window(
-            self._data, self._stride, parts.n, _address(centres_m), centres_m.strides[0] // 8,
-            n_drones, t_start_s, t_end_s, drone_speed_mps,
+            self._data, self._stride, parts.n, centres, 3, n_drones, t_start_s, t_end_s, drone_speed_mps,
             radius_m + drone_speed_mps * (t_end_s - t_start_s), radius_m, lookahead_m, CELL_M,
             mask, self._groups - 1, self._block, self._work.shape[1], due, perm, key, count,
             work, grid, out_i, out_f)
@@ -253,7 +256,8 @@ class Kernels:
         polynomial, its products in C), written straight into the state from column
         ``first`` (stored already: ``Particles.reserve``), through buffers kept between calls
         (a fresh array is new memory each time, whose pages the kernel zeroes). Returns the
-        columns written, (N_FIELDS, k·per_rotor), a view of the state."""
+        columns written, (N_FIELDS, k·per_rotor), a view of the state. ``rotor_body_m`` is
+        the caller's constant: its address is kept while the same array comes back."""
         k, per = len(drone), per_rotor
         if first < 0 or first + k * per > self._parts.n:
             raise ValueError("the columns to fill must be stored (Particles.reserve)")
@@ -263,11 +267,14 @@ class Kernels:
         state = np.ascontiguousarray(state, dtype=np.float64)
         drone = np.ascontiguousarray(drone, dtype=np.int64)
         rotor = np.ascontiguousarray(rotor, dtype=np.int64)
-        body = np.ascontiguousarray(rotor_body_m, dtype=np.float64)
+        if rotor_body_m is not self._rotor_body:          # (the caller's constant)
+            self._rotor_body = rotor_body_m
+            self._rotor_body_kept = np.ascontiguousarray(rotor_body_m, dtype=np.float64)
+            self._rotor_body_at = _address(self._rotor_body_kept)
         thrust = np.ascontiguousarray(thrust_N, dtype=np.float64)
         birth_at, u_at, work_at = self._emission_addresses
         self._lib.emit_rotors(k, per, _address(drone), _address(rotor), _address(state),
-                              state.shape[1], _address(body), _address(thrust), u_at,
+                              state.shape[1], self._rotor_body_at, _address(thrust), u_at,
                               birth_at, t_start_s, period_s, float(birth_step), c.speed_factor,
                               c.inv_2rhoA, c.decay, c.core_factor, c.prop_radius_m, c.sigma,
                               c.neg_tail, c.two_pi, c.inv_rate_s, c.lifetime_s, c.profile,
@@ -288,43 +295,60 @@ class Kernels:
 
     def absorb(self, uid: np.ndarray, hit_m: np.ndarray, rays: Rays, drone_of: np.ndarray,
                ground_uid: int, state: np.ndarray, vel_mps: np.ndarray | None = None,
-               rotors: RotorModel | None = None
+               rotors: RotorModel | None = None, thrust_N: np.ndarray | None = None
                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """The rays' outcome (body ``uid`` (k,), −1 for none, at ``hit_m`` (3, k)): marks the
         particles that struck a body absorbed and returns their impulses summed per drone
         (impulse (n, 3), moment (n, 3), hits (n,)) and how many struck a drone, the ground
-        and other bodies (3,), as system.py computes them in numpy. ``drone_of`` maps a body
-        uid to its drone (−1: not a drone); the drones' centres, attitudes and angular
-        velocities are rows of the fleet's ``state`` (n, 13) (models.base.StepState's
-        layout), their velocities ``vel_mps`` (n, 3) (None: the state's). ``rotors``: what
-        the rotor discs are made from (:class:`RotorModel`), whose hits give the rotor's
-        thrust change; None: every hit is absorbed as by a plate."""
+        and other bodies (3,), as system.py computes them in numpy: arrays this object keeps,
+        rewritten by the next call. ``drone_of`` maps a body uid to its drone (−1: not a
+        drone); the drones' centres, attitudes and angular velocities are rows of the
+        fleet's ``state`` (n, 13) (models.base.StepState's layout), their velocities
+        ``vel_mps`` (n, 3) (None: the state's). ``rotors``: what the rotor discs are made of
+        (:class:`RotorModel`), with the rotors' thrusts ``thrust_N`` (n, 4) now, whose hits
+        give the rotor's thrust change; None: every hit is absorbed as by a plate.
+        ``drone_of`` and ``rotors`` are the caller's constants: their addresses are kept
+        while the same objects come back."""
         k = len(uid)
         state = np.ascontiguousarray(state, dtype=np.float64)
         n = len(state)
         uid = np.ascontiguousarray(uid, dtype=np.int64)
         hit_rows = np.ascontiguousarray(hit_m.T, dtype=np.float64)
+        state_at = _address(state)
         if vel_mps is None:          # the state's own rows, from column 7
-            vel_at, vel_stride = _address(state) + 8 * 7, state.shape[1]
+            vel_at, vel_stride = state_at + 8 * 7, state.shape[1]
         else:
             vel_mps = _rows(vel_mps)
             vel_at, vel_stride = _address(vel_mps), 3
-        impulse, moment = np.empty((n, 3)), np.empty((n, 3))
-        count, tally = np.empty(n, dtype=np.int64), np.empty(3, dtype=np.int64)
+        if n != self._absorbed_n:
+            self._absorbed = (np.empty((n, 3)), np.empty((n, 3)), np.empty(n, dtype=np.int64),
+                              np.empty(3, dtype=np.int64))
+            self._absorbed_at = tuple(_address(a) for a in self._absorbed)
+            self._absorbed_n = n
+        if drone_of is not self._drone_of:
+            self._drone_of = drone_of
+            self._drone_of_at = _address(np.ascontiguousarray(drone_of, dtype=np.int64))
         rows, end, s_end = (np.ascontiguousarray(a) for a in (rays.rows, rays.end_m,
                                                               rays.s_end_m))
+        if rotors is None:
+            disc_args: tuple = (0, None, None, None, None, 0.0)
+        else:
+            if rotors is not self._rotors:
+                kept = [np.ascontiguousarray(a, dtype=np.float64)
+                        for a in (rotors.body_m, rotors.inv_2rhoA, rotors.radius2_m2)]
+                self._rotors, self._rotor_arrays = rotors, kept     # (kept referenced)
+                self._rotor_at = tuple(_address(a) for a in kept)
+            if thrust_N is None:
+                raise ValueError("the rotor model needs the rotors' thrusts")
+            thrust = np.ascontiguousarray(thrust_N, dtype=np.float64)
+            body_at, inv_at, r2_at = self._rotor_at
+            disc_args = (1, body_at, _address(thrust), inv_at, r2_at, rotors.gain)
         # (the arrays stay referenced here for the call's duration)
-        discs = (None if rotors is None else
-                 [np.ascontiguousarray(a, dtype=np.float64) for a in
-                  (rotors.body_m, rotors.thrust_N, rotors.inv_2rhoA, rotors.radius2_m2)])
-        disc_args = ((0, None, None, None, None, 0.0) if discs is None
-                     else (1, *(_address(a) for a in discs), rotors.gain))
         self._lib.absorb(k, _address(uid), _address(hit_rows), _address(rows), _address(end),
-                         _address(s_end), _address(drone_of), len(drone_of), ground_uid,
-                         self._data, self._stride, n, _address(state), state.shape[1],
-                         vel_at, vel_stride, _address(impulse), _address(moment),
-                         _address(count), _address(tally), *disc_args)
-        return impulse, moment, count, tally
+                         _address(s_end), self._drone_of_at, len(drone_of), ground_uid,
+                         self._data, self._stride, n, state_at, state.shape[1], vel_at,
+                         vel_stride, *self._absorbed_at, *disc_args)
+        return self._absorbed
 
     def compact(self) -> tuple[int, int]:
         """``Particles.compact``."""

@@ -138,6 +138,10 @@ class ParticleSystem:
         radius = np.array([a.prop_radius_m for a in frames])
         self._disc_r2 = radius * radius
         self._inv_2rhoA = 1.0 / (2.0 * params.air_density_kgpm3 * math.pi * radius * radius)
+        # the same, for the compiled absorption (None: every hit absorbed as by a plate)
+        self._rotor_model = (native.RotorModel(self._rotor_body, self._inv_2rhoA,
+                                               self._disc_r2, 2.0 * params.rotor_inflow_gain)
+                             if params.rotor_model and self._rotor_body is not None else None)
         self._credit = 0.0
         # The moving air (bullet_swarm/physics/wind.py), or None: still air. See _start_window.
         self._air = fleet.air
@@ -407,12 +411,11 @@ class ParticleSystem:
         if uid.max() < 0:
             return None
         if self._kernels is not None:
-            rotors = (native.RotorModel(self._rotor_body, self._thrusts(), self._inv_2rhoA,
-                                        self._disc_r2, 2.0 * self.params.rotor_inflow_gain)
-                      if self.params.rotor_model else None)
+            rotors = self._rotor_model
             window_impulse, moment, count, tally = self._kernels.absorb(
                 uid, hit_pos, rays, self._uid_to_drone, self.world.ground_id, state.raw,
-                twist[0] if moving_air else None, rotors)
+                twist[0] if moving_air else None, rotors,
+                None if rotors is None else self._thrusts())
             self.removed["hit"] += int(tally[0])
             self.removed["ground"] += int(tally[1])
             self.removed["obstacle"] += int(tally[2])
