@@ -299,8 +299,9 @@ def test_contacts_from_the_spatial_index_are_the_brute_force_ones(world):
 @settings(max_examples=40, deadline=None)
 @given(st.integers(0, 10_000), st.integers(2, 300), st.floats(0.05, 1.0))
 def test_close_pairs_are_the_all_pairs_distances_below_the_reach(seed, n, reach_m):
-    """fleet.close_pairs (k-d tree) against all n² distances, on random layouts with repeated
-    points and points exactly at the reach on an axis (ties): the same sorted pairs."""
+    """fleet.close_pairs (every pair below CLOSE_PAIRS_BRUTE_BELOW points, the k-d tree from
+    there: n spans both) against all n² distances, on random layouts with repeated points and
+    points exactly at the reach on an axis (ties): the same sorted pairs."""
     from bullet_swarm.models.quadrotor.fleet import close_pairs
     rng = np.random.default_rng(seed)
     pos = rng.uniform(0.0, 3.0, (n, 3))

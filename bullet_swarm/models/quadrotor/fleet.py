@@ -54,6 +54,7 @@ PyBullet specifics handled here:
 from __future__ import annotations
 
 from dataclasses import replace
+from functools import lru_cache
 from itertools import chain
 from collections.abc import Sequence
 
@@ -649,13 +650,33 @@ class QuadrotorFleet:
         return pairs
 
 
+#: Drones below which :func:`close_pairs` takes every pair rather than the k-d tree, whose
+#: fixed cost dominates a small fleet's broad phase (once a tick). Measured (random layouts
+#: at ~1.3 pairs per drone, best of 5 x 500 calls, shared 2-core EPYC at load 9): 39 against
+#: 125 µs at 8 drones, 89 against 150 at 32, 273 against 182 at 48.
+CLOSE_PAIRS_BRUTE_BELOW = 40
+
+
+@lru_cache(maxsize=8)
+def _upper_pairs(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Every pair (i, j), i < j, of n points, sorted (i, then j)."""
+    i, j = np.triu_indices(n, k=1)
+    return i.astype(np.int64), j.astype(np.int64)
+
+
 def close_pairs(positions_m: np.ndarray, reach_m: float) -> np.ndarray:
     """(k, 2) pairs i < j of the points (n, 3) closer than ``reach_m``, sorted (i, then j):
-    from a k-d tree (scipy's cKDTree), O(n log n); the same pairs as all n² distances
-    ``< reach_m``, but for distances within rounding of ``reach_m`` (the tree tests ≤)."""
+    every pair's distance below :data:`CLOSE_PAIRS_BRUTE_BELOW` points, else from a k-d tree
+    (scipy's cKDTree), O(n log n); the same pairs as all n² distances ``< reach_m``, but, for
+    the tree, for distances within rounding of ``reach_m`` (it tests ≤ on its own numbers)."""
     positions_m = np.asarray(positions_m, dtype=float)
     if len(positions_m) < 2:
         return np.empty((0, 2), dtype=np.int64)
+    if len(positions_m) < CLOSE_PAIRS_BRUTE_BELOW:
+        i, j = _upper_pairs(len(positions_m))
+        gap = positions_m[i] - positions_m[j]
+        close = np.einsum("ki,ki->k", gap, gap) < reach_m * reach_m
+        return np.stack([i[close], j[close]], axis=1)
     found = cKDTree(positions_m).query_pairs(reach_m, output_type="ndarray")
     if len(found) == 0:
         return np.empty((0, 2), dtype=np.int64)
