@@ -13,7 +13,6 @@ from bullet_swarm.physics.downwash import DownwashParams, native
 from bullet_swarm.physics.downwash import particles as pt
 from bullet_swarm.physics.downwash.particles import CHECK_T, Particles
 from bullet_swarm.physics.world import World
-from bullet_swarm.rotations import quat_to_rotmat
 from test_downwash import DT_S, WINDOW_S, _swarm_start, hold_step, make
 
 
@@ -75,16 +74,19 @@ def test_the_cull_gives_the_same_rays_and_wake_ups_on_any_threads_and_chunks(mon
 
 
 def _emission_args(rng):
-    k, per = 48, 40                           # 1920 particles: 8 chunks of 64 or more
-    quats = rng.normal(size=(k, 4))
-    rot = quat_to_rotmat(quats / np.linalg.norm(quats, axis=1, keepdims=True))
-    thrust = 0.07 * (1.0 + 0.1 * rng.random(k))
-    hubs = rng.random((k, 3)) + np.array([0.0, 0.0, 0.5])
+    """Kernels.emit's arguments after the first column, before the generator: 12 drones'
+    48 rotors, 40 particles each (1920: 8 chunks of 64 or more)."""
+    n, per = 12, 40
+    quats = rng.normal(size=(n, 4))
+    state = np.zeros((n, 13))
+    state[:, 0:3] = rng.random((n, 3)) + np.array([0.0, 0.0, 0.5])
+    state[:, 3:7] = quats / np.linalg.norm(quats, axis=1, keepdims=True)
+    thrust = 0.07 * (1.0 + 0.1 * rng.random((n, 4)))
+    drone, rotor = np.repeat(np.arange(n), 4), np.tile(np.arange(4), n)
+    body = np.stack([Airframe().rotor_positions_m] * n)
     constants = pt.emission_constants(DownwashParams(speed_profile=True),
                                       Airframe().prop_radius_m)
-    return (hubs, rot, thrust, np.repeat(np.arange(k // 4), 4),
-            np.repeat(thrust.reshape(-1, 4).sum(axis=1), 4), per, rng.random(k * per), 3,
-            constants)
+    return (drone, rotor, state, body, thrust, per, 0.25, 8 / 240.0, 3, constants)
 
 
 def test_the_emission_is_the_same_on_any_threads_and_chunks(monkeypatch):

@@ -69,6 +69,12 @@ N_LINE_ROWS = 9
 #: (native.py's grid). 1 m: 1024 drones on swarm_1024's coil, 79 000 looks per window and
 #: 25 ms (0.5 m: 117 000 and 28 ms; 1.5 m: 65 000 and 24-30 ms, larger boxes).
 LOOKAHEAD_M = 1.0
+#: A particle whose next wake-up falls this close to its death, or later, is not woken again
+#: (s). Where the look-ahead is cut by the particle's death (L = R + v·(death − t₁)), the
+#: far-side delay (L − R)/v puts the wake-up at its death exactly, so ``wake < death`` without
+#: a margin was decided by rounding, and numpy's SIMD maths (AVX-512) and libm's decided it
+#: differently. A nanosecond of life left moves a particle by nanometres.
+WAKE_TIE_S = 1e-9
 
 
 def drone_matrix(centres_m: np.ndarray) -> np.ndarray:
@@ -189,7 +195,7 @@ def window(parts: Particles, centres_m: np.ndarray, t_start_s: float, t_end_s: f
                 s_end, speed_at(s_end, u0, core), reach, v, margin, length, ahead_m,
                 speed_at(s_end + length, u0, core), r, w)
     wake = t_end_s + np.maximum(seen.delay_s, 0.0)
-    d[CHECK_T, due] = np.where(wake < cols[DEATH_T], wake, np.inf)
+    d[CHECK_T, due] = np.where(wake < cols[DEATH_T] - WAKE_TIE_S, wake, np.inf)
     cand = seen.candidates
     if len(cand):
         cand = cand[cols[DEATH_T, cand] > t_start_s]   # (a reset schedule wakes the dead too)

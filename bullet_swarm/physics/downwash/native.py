@@ -29,6 +29,7 @@ from __future__ import annotations
 import ctypes
 import platform
 from importlib import resources
+from typing import NamedTuple
 
 import numpy as np
 
@@ -38,7 +39,6 @@ from bullet_swarm.machine import FreeCores, usable_cpus
 from bullet_swarm.physics.downwash import particles as pt
 from bullet_swarm.physics.downwash import cull
 from bullet_swarm.physics.downwash.cull import Culled, Rays
-from bullet_swarm.physics.downwash.hits import RotorDiscs
 from bullet_swarm.physics.downwash.particles import Particles
 
 _FLAGS = ["-O3", "-fno-math-errno", "-fno-trapping-math", "-ffp-contract=off", "-pthread"]
@@ -89,7 +89,7 @@ def _layout_flags() -> list[str]:
     (e.g. ``-DOX=0``, ``-DEXPIRES=0.0``): the C never restates them, so it cannot drift from
     particles.py."""
     values = {name: getattr(pt, name) for name in _LAYOUT_NAMES}
-    values.update(_SCRATCH_ROWS, WORK_ROWS=_WORK_ROWS)
+    values.update(_SCRATCH_ROWS, WORK_ROWS=_WORK_ROWS, WAKE_TIE_S=cull.WAKE_TIE_S)
     return [f"-D{name}={value!r}" for name, value in values.items()]
 
 
@@ -118,8 +118,12 @@ def _build() -> ctypes.CDLL:
     lib.emit_columns.restype = None
     lib.compact.argtypes = [ptr, i64, i64, f64, ptr, ptr, ptr]
     lib.compact.restype = i64
+    lib.emit_rotors.argtypes = [i64, i64, ptr, ptr, ptr, i64, ptr, ptr, ptr, ptr, f64, f64, f64,
+                                f64, f64, f64, f64, f64, f64, f64, f64, f64, f64, f64, ptr,
+                                ptr, i64, i64, i64]
+    lib.emit_rotors.restype = None
     lib.absorb.argtypes = [i64, ptr, ptr, ptr, ptr, ptr, ptr, i64, i64, ptr, i64, i64, ptr,
-                           ptr, ptr, ptr, ptr, ptr, ptr, i64, ptr, ptr, ptr, ptr]
+                           i64, ptr, i64, ptr, ptr, ptr, ptr, i64, ptr, ptr, ptr, ptr, f64]
     lib.absorb.restype = None
     return lib
 
@@ -137,13 +141,26 @@ def _rows(array: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(array, dtype=np.float64)
 
 
+class RotorModel(NamedTuple):
+    """What :meth:`Kernels.absorb` makes the drones' rotor discs from, with the window's
+    state and thrusts (as ``ParticleSystem._discs`` makes hits.RotorDiscs): each rotor's
+    body-frame position (n, 4, 3) m, 1/(2ρA) (n,) 1/(kg/m) and the disc radius squared (n,)
+    m² of each drone's propeller, and 2κ (params.rotor_inflow_gain)."""
+
+    body_m: np.ndarray
+    inv_2rhoA: np.ndarray
+    radius2_m2: np.ndarray
+    gain: float
+
+
 class Kernels:
     """The compiled twins of the numpy code, for the particles ``parts``: :meth:`window`
     (``cull.window``), :meth:`disc_and_directions` and :meth:`particle_columns` (the steps of
-    ``particles.emit``; :meth:`emit` all of it, in place), :meth:`absorb` (the rays' outcome
-    in ``ParticleSystem._hit``) and :meth:`compact` (``Particles.compact``); same arguments
-    and results. The scratch buffers are sized by the capacity, and the state's address and
-    row stride are kept (``Particles`` never reallocates ``data``).
+    ``particles.emit``; :meth:`emit` all of it from the fleet's state, in place),
+    :meth:`absorb` (the rays' outcome in ``ParticleSystem._hit``) and :meth:`compact`
+    (``Particles.compact``); the same results. The scratch buffers are sized by the capacity,
+    and the state's address and row stride are kept (``Particles`` never reallocates
+    ``data``).
 
     ``threads``: how many threads the cull and the emission may run on (their work cut into
     chunks by its size alone: the same numbers on any number); 0, the default: this one plus
@@ -187,7 +204,12 @@ class Kernels:
                                   _address(self._counts))
         self._data = _address(parts.data)
         self._grid_n = -1
-        self._emission_size = 0
+        self._absorbed_n = -1
+        self._drone_of: np.ndarray | None = None
+        self._rotors: RotorModel | None = None
+        self._rotor_body: np.ndarray | None = None
+        self._emission_size = -1
+        self._emission_buffers(1, 1)
 
     def _run_on(self, count: int, per_chunk: int) -> tuple[int, int]:
         """(chunks, threads) for a kernel's work of ``count`` items: the chunks from the count
@@ -206,16 +228,18 @@ class Kernels:
         return chunks, threads
 
     def _grid(self, n_drones: int) -> tuple[int, int]:
-        """(bucket mask, address of the grid's int64 arrays, the bucket counts first) for n
-        drones: 2n buckets or more (a power of two, at least 64), allocated once per fleet
-        size (each thread's stamps and candidates after the order)."""
+        """(bucket mask, address of the grid's int64 arrays, the bucket counts first, address
+        of the centres' copy (n, 3)) for n drones: 2n buckets or more (a power of two, at
+        least 64), allocated once per fleet size (each thread's stamps and candidates after
+        the order)."""
         if n_drones != self._grid_n:
             buckets = 64
             while buckets < 2 * n_drones:
                 buckets *= 2
             self._grid_i = np.empty(buckets + 1 + (1 + 2 * self._most) * n_drones,
                                     dtype=np.int64)
-            self._grid_args = (buckets - 1, _address(self._grid_i))
+            self._centres = np.empty((n_drones, 3))
+            self._grid_args = (buckets - 1, _address(self._grid_i), _address(self._centres))
             self._grid_n = n_drones
         return self._grid_args
 
@@ -224,13 +248,13 @@ class Kernels:
                lookahead_m: float = cull.LOOKAHEAD_M) -> Culled:
         """:func:`cull.window` (the centres (n, 3) may be a view, as the fleet's step state's)."""
         parts = self._parts
-        centres_m = _rows(centres_m)
         n_drones = len(centres_m)
-        mask, grid = self._grid(n_drones)
+        mask, grid, centres = self._grid(n_drones)
+        self._centres[...] = centres_m          # (a view's rows copied into the kept buffer)
         due, perm, key, count, work, out_i, out_f = self._pointers
         rays = self._lib.cull_window(
-            self._data, self._stride, parts.n, _address(centres_m), centres_m.strides[0] // 8,
-            n_drones, t_start_s, t_end_s, drone_speed_mps,
+            self._data, self._stride, parts.n, centres, 3, n_drones, t_start_s, t_end_s,
+            drone_speed_mps,
             radius_m + drone_speed_mps * (t_end_s - t_start_s), radius_m, lookahead_m, CELL_M,
             mask, self._groups - 1, self._block, self._work.shape[2], due, perm, key, count,
             work, grid, out_i, out_f, *self._run_on(parts.n, PER_CHUNK_STORED))
@@ -267,80 +291,114 @@ class Kernels:
                                *self._run_on(k * per, PER_CHUNK_EMITTED))
         return new
 
-    def emit(self, first: int, rotor_hubs_m: np.ndarray, body_rot: np.ndarray,
-             rotor_thrust_N: np.ndarray, drone_index: np.ndarray, drone_thrust_N: np.ndarray,
-             per_rotor: int, birth_time_s: np.ndarray, birth_step: int,
-             c: pt.EmissionConstants, rng: np.random.Generator) -> np.ndarray:
-        """``particles.emit``, its k·per_rotor columns written straight into the state from
-        column ``first`` (stored already: ``Particles.reserve``) instead of made apart: the
-        same draws from ``rng``, the same attitude product (numpy's matmul) and the same
-        numbers, through buffers kept between calls (a fresh array of this size is new memory
-        each time, whose pages the kernel zeroes: ~1/3 of the emission's time at 1024
-        drones). Returns the columns written, (N_FIELDS, k·per_rotor), a view of the state."""
-        k, per = len(rotor_thrust_N), per_rotor
+    def emit(self, first: int, drone: np.ndarray, rotor: np.ndarray, state: np.ndarray,
+             rotor_body_m: np.ndarray, thrust_N: np.ndarray, per_rotor: int, t_start_s: float,
+             period_s: float, birth_step: int, c: pt.EmissionConstants,
+             rng: np.random.Generator) -> np.ndarray:
+        """``particles.emit`` from rotors ``rotor`` (k,) of drones ``drone`` (k,),
+        ``per_rotor`` each, born at t_start + period·U(0, 1): each rotor's hub and attitude
+        from its drone's row of the fleet's ``state`` (n, 13) (models.base.StepState's layout),
+        its body-frame position ``rotor_body_m`` (n, 4, 3) and thrust ``thrust_N`` (n, 4) (the
+        drone's jet, the sum of its four), as ParticleSystem._emit gives them to the numpy
+        code, in one call. The same draws from ``rng`` (the birth times, then the disc and
+        the directions) and the same numbers to rounding (the attitude as the quaternion's
+        polynomial, its products in C), written straight into the state from column
+        ``first`` (stored already: ``Particles.reserve``), through buffers kept between calls
+        (a fresh array is new memory each time, whose pages the kernel zeroes). Returns the
+        columns written, (N_FIELDS, k·per_rotor), a view of the state. ``rotor_body_m`` is
+        the caller's constant: its address is kept while the same array comes back."""
+        k, per = len(drone), per_rotor
         if first < 0 or first + k * per > self._parts.n:
             raise ValueError("the columns to fill must be stored (Particles.reserve)")
-        u, body, inv_cos, world = self._emission_buffers(k, per)
+        birth, u = self._emission_buffers(k, per)
+        rng.random(out=birth)
         rng.random(out=u)
-        run_on = self._run_on(k * per, PER_CHUNK_EMITTED)
-        self._lib.emit_disc(k, per, _address(u), c.prop_radius_m, c.sigma, c.neg_tail, c.two_pi,
-                            _address(body), _address(inv_cos), *run_on)
-        np.matmul(body_rot, body.reshape(k, 3, 2 * per), out=world)
-        arrays = [np.ascontiguousarray(a, dtype=np.float64)
-                  for a in (rotor_hubs_m, rotor_thrust_N, drone_index, drone_thrust_N,
-                            birth_time_s)]
-        self._lib.emit_columns(k, per, _address(world), _address(inv_cos),
-                               *(_address(a) for a in arrays), float(birth_step),
-                               c.speed_factor, c.inv_2rhoA, c.decay, c.core_factor,
-                               c.inv_rate_s, c.lifetime_s, c.profile, self._data + 8 * first,
-                               self._stride, *run_on)
+        state = np.ascontiguousarray(state, dtype=np.float64)
+        drone = np.ascontiguousarray(drone, dtype=np.int64)
+        rotor = np.ascontiguousarray(rotor, dtype=np.int64)
+        if rotor_body_m is not self._rotor_body:          # (the caller's constant)
+            self._rotor_body = rotor_body_m
+            self._rotor_body_kept = np.ascontiguousarray(rotor_body_m, dtype=np.float64)
+            self._rotor_body_at = _address(self._rotor_body_kept)
+        thrust = np.ascontiguousarray(thrust_N, dtype=np.float64)
+        birth_at, u_at, work_at = self._emission_addresses
+        self._lib.emit_rotors(k, per, _address(drone), _address(rotor), _address(state),
+                              state.shape[1], self._rotor_body_at, _address(thrust), u_at,
+                              birth_at, t_start_s, period_s, float(birth_step), c.speed_factor,
+                              c.inv_2rhoA, c.decay, c.core_factor, c.prop_radius_m, c.sigma,
+                              c.neg_tail, c.two_pi, c.inv_rate_s, c.lifetime_s, c.profile,
+                              work_at, self._data + 8 * first, self._stride,
+                              *self._run_on(k * per, PER_CHUNK_EMITTED))
         return self._parts.data[:, first:first + k * per]
 
-    def _emission_buffers(self, k: int, per: int) -> tuple[np.ndarray, ...]:
-        """The draws (4, k, per), offsets and directions (k, 3, 2, per), 1/cos θ (k, per) and
-        the world-frame product (k, 3, 2·per) of an emission: views of buffers grown to the
-        largest emission so far."""
+    def _emission_buffers(self, k: int, per: int) -> tuple[np.ndarray, np.ndarray]:
+        """The birth draws (k·per,) and the disc's and directions' draws (4·k·per,) of an
+        emission: views of buffers grown to the largest emission so far, whose addresses (and
+        the C's scratch's: 13·k·per + 6·k) are kept in ``_emission_addresses``."""
         size = k * per
         if size > self._emission_size:
-            self._emission_flat = tuple(np.empty(rows * size) for rows in (4, 6, 1, 6))
+            self._emission_flat = (np.empty(size), np.empty(4 * size), np.empty(19 * size))
+            self._emission_addresses = tuple(_address(a) for a in self._emission_flat)
             self._emission_size = size
-        u, body, inv_cos, world = (flat[:rows * size] for flat, rows
-                                   in zip(self._emission_flat, (4, 6, 1, 6)))
-        return (u.reshape(4, k, per), body.reshape(k, 3, 2, per), inv_cos.reshape(k, per),
-                world.reshape(k, 3, 2 * per))
+        birth, u, _ = self._emission_flat
+        return birth[:size], u[:4 * size]
 
     def absorb(self, uid: np.ndarray, hit_m: np.ndarray, rays: Rays, drone_of: np.ndarray,
-               ground_uid: int, centres_m: np.ndarray, vel_mps: np.ndarray,
-               omega_radps: np.ndarray, rotors: RotorDiscs | None = None
+               ground_uid: int, state: np.ndarray, vel_mps: np.ndarray | None = None,
+               rotors: RotorModel | None = None, thrust_N: np.ndarray | None = None
                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """The rays' outcome (body ``uid`` (k,), −1 for none, at ``hit_m`` (3, k)): marks the
         particles that struck a body absorbed and returns their impulses summed per drone
         (impulse (n, 3), moment (n, 3), hits (n,)) and how many struck a drone, the ground
-        and other bodies (3,), as system.py computes them in numpy. ``drone_of`` maps a body
-        uid to its drone (−1: not a drone); the drones' centres, velocities and angular
-        velocities are (n, 3). ``rotors``: the drones' rotor discs (hits.RotorDiscs), whose
-        hits give the rotor's thrust change; None: every hit is absorbed as by a plate."""
-        k, n = len(uid), len(centres_m)
+        and other bodies (3,), as system.py computes them in numpy: arrays this object keeps,
+        rewritten by the next call. ``drone_of`` maps a body uid to its drone (−1: not a
+        drone); the drones' centres, attitudes and angular velocities are rows of the
+        fleet's ``state`` (n, 13) (models.base.StepState's layout), their velocities
+        ``vel_mps`` (n, 3) (None: the state's). ``rotors``: what the rotor discs are made of
+        (:class:`RotorModel`), with the rotors' thrusts ``thrust_N`` (n, 4) now, whose hits
+        give the rotor's thrust change; None: every hit is absorbed as by a plate.
+        ``drone_of`` and ``rotors`` are the caller's constants: their addresses are kept
+        while the same objects come back."""
+        k = len(uid)
+        state = np.ascontiguousarray(state, dtype=np.float64)
+        n = len(state)
         uid = np.ascontiguousarray(uid, dtype=np.int64)
         hit_rows = np.ascontiguousarray(hit_m.T, dtype=np.float64)
-        state = [_rows(a) for a in (centres_m, vel_mps, omega_radps)]
-        impulse, moment = np.empty((n, 3)), np.empty((n, 3))
-        count, tally = np.empty(n, dtype=np.int64), np.empty(3, dtype=np.int64)
+        state_at = _address(state)
+        if vel_mps is None:          # the state's own rows, from column 7
+            vel_at, vel_stride = state_at + 8 * 7, state.shape[1]
+        else:
+            vel_mps = _rows(vel_mps)
+            vel_at, vel_stride = _address(vel_mps), 3
+        if n != self._absorbed_n:
+            self._absorbed = (np.empty((n, 3)), np.empty((n, 3)), np.empty(n, dtype=np.int64),
+                              np.empty(3, dtype=np.int64))
+            self._absorbed_at = tuple(_address(a) for a in self._absorbed)
+            self._absorbed_n = n
+        if drone_of is not self._drone_of:
+            self._drone_of = drone_of
+            self._drone_of_at = _address(np.ascontiguousarray(drone_of, dtype=np.int64))
         rows, end, s_end = (np.ascontiguousarray(a) for a in (rays.rows, rays.end_m,
                                                               rays.s_end_m))
+        if rotors is None:
+            disc_args: tuple = (0, None, None, None, None, 0.0)
+        else:
+            if rotors is not self._rotors:
+                kept = [np.ascontiguousarray(a, dtype=np.float64)
+                        for a in (rotors.body_m, rotors.inv_2rhoA, rotors.radius2_m2)]
+                self._rotors, self._rotor_arrays = rotors, kept     # (kept referenced)
+                self._rotor_at = tuple(_address(a) for a in kept)
+            if thrust_N is None:
+                raise ValueError("the rotor model needs the rotors' thrusts")
+            thrust = np.ascontiguousarray(thrust_N, dtype=np.float64)
+            body_at, inv_at, r2_at = self._rotor_at
+            disc_args = (1, body_at, _address(thrust), inv_at, r2_at, rotors.gain)
         # (the arrays stay referenced here for the call's duration)
-        discs = (None if rotors is None else
-                 [np.ascontiguousarray(a, dtype=np.float64) for a in
-                  (rotors.hubs_m, rotors.axis, rotors.radius2_m2, rotors.gain_mps)])
-        disc_args = ((0, None, None, None, None) if discs is None
-                     else (1, *(_address(a) for a in discs)))
         self._lib.absorb(k, _address(uid), _address(hit_rows), _address(rows), _address(end),
-                         _address(s_end), _address(drone_of),
-                         len(drone_of), ground_uid, self._data, self._stride, n,
-                         *(_address(a) for a in state), _address(impulse), _address(moment),
-                         _address(count), _address(tally), *disc_args)
-        return impulse, moment, count, tally
-
+                         _address(s_end), self._drone_of_at, len(drone_of), ground_uid,
+                         self._data, self._stride, n, state_at, state.shape[1], vel_at,
+                         vel_stride, *self._absorbed_at, *disc_args)
+        return self._absorbed
 
     def compact(self) -> tuple[int, int]:
         """``Particles.compact``."""
