@@ -47,7 +47,9 @@ class _Hold:
         return {}
 
 
-def _airframe(frame):
+def airframe_named(frame):
+    """The CrazyflieParams of ``frame``: a name of ``agents.airframe`` (AIRFRAMES), or a
+    CrazyflieParams itself; ValueError naming the allowed names otherwise."""
     from bullet_swarm.models.quadrotor.params import AIRFRAMES, CrazyflieParams
     if isinstance(frame, CrazyflieParams):
         return frame
@@ -79,7 +81,7 @@ def downwash_probe(offsets_m, *, upper="crazyflie21", lower="crazyflie21",
         raise ValueError(f"duration_s must be > 0, got {duration_s!r}")
     if (offsets[:, 2] < -UPPER_Z_M + 0.2).any():
         raise ValueError(f"offsets_m: dz must be above {-UPPER_Z_M + 0.2} m (the ground)")
-    up, lo = _airframe(upper), _airframe(lower)
+    up, lo = airframe_named(upper), airframe_named(lower)
     n = len(offsets)
     if params is None:
         d = DownwashParams()

@@ -115,14 +115,14 @@ def replay_forces(flights: Sequence[Sequence[DroneTrack]], *, airframe="crazyfli
     from bullet_swarm.physics.downwash.params import DownwashParams
     from bullet_swarm.physics.downwash.system import ParticleSystem
     from bullet_swarm.physics.world import World, agent_colors
-    from bullet_swarm.validation.probe import _airframe
+    from bullet_swarm.validation.probe import airframe_named
 
     if not flights or any(not f for f in flights):
         raise ValueError("flights: at least one flight, each with at least one track")
     for f in flights:
         if any(len(tr.t_s) != len(f[0].t_s) or not np.array_equal(tr.t_s, f[0].t_s) for tr in f):
             raise ValueError("flights: the tracks of a flight must share one time grid")
-    frame = _airframe(airframe)
+    frame = airframe_named(airframe)
     n = sum(len(f) for f in flights)
     if params is None:
         d = DownwashParams()

@@ -227,7 +227,7 @@ class Kernels:
         self.threads_used[threads] = self.threads_used.get(threads, 0) + 1
         return chunks, threads
 
-    def _grid(self, n_drones: int) -> tuple[int, int]:
+    def _grid(self, n_drones: int) -> tuple[int, int, int]:
         """(bucket mask, address of the grid's int64 arrays, the bucket counts first, address
         of the centres' copy (n, 3)) for n drones: 2n buckets or more (a power of two, at
         least 64), allocated once per fleet size (each thread's stamps and candidates after

@@ -351,6 +351,7 @@ class ParticleSystem:
                 drone_k, rotor_k = drone, rotor
             k = 0 if kind is None else kind
             if direct and kernels is not None:
+                assert self._rotor_body is not None     # a fleet with rotors has their positions
                 kernels.emit(column, drone_k, rotor_k, state.raw, self._rotor_body, thrust,
                              per_rotor, t_start, period_s, step_index,
                              self._kind_emission[k], self.rng)
