@@ -41,7 +41,7 @@
    (one: the calling thread runs every chunk), and a thread that the machine slows down (a
    core busy with another process) takes fewer chunks instead of holding the others up. */
 #define MAX_CHUNKS 64
-#define MAX_THREADS 16
+/* MAX_THREADS, the threads a call may use at most: native.MAX_THREADS, as a -D flag */
 
 typedef void (*ChunkFn)(void *job, int64_t chunk, int64_t thread);
 

@@ -74,7 +74,7 @@ ROW_PAD = 8
 PER_CHUNK_STORED = 16384
 PER_CHUNK_EMITTED = 8192
 MAX_CHUNKS = 8
-#: Threads the kernels may use at most (kernels.c's MAX_THREADS).
+#: Threads the kernels may use at most (given to kernels.c as its MAX_THREADS).
 MAX_THREADS = 16
 
 #: What kernels.c takes from particles.py, the layout's one definition: the field rows, their
@@ -89,7 +89,8 @@ def _layout_flags() -> list[str]:
     (e.g. ``-DOX=0``, ``-DEXPIRES=0.0``): the C never restates them, so it cannot drift from
     particles.py."""
     values = {name: getattr(pt, name) for name in _LAYOUT_NAMES}
-    values.update(_SCRATCH_ROWS, WORK_ROWS=_WORK_ROWS, WAKE_TIE_S=cull.WAKE_TIE_S)
+    values.update(_SCRATCH_ROWS, WORK_ROWS=_WORK_ROWS, WAKE_TIE_S=cull.WAKE_TIE_S,
+                  MAX_THREADS=MAX_THREADS)
     return [f"-D{name}={value!r}" for name, value in values.items()]
 
 
