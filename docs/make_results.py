@@ -1238,11 +1238,12 @@ def push_costs(result, workers: int | None = None) -> int:
     """Each done compensated run's push cost against its twin without particles
     (:func:`bullet_swarm.sim.twin.push_cost`), flown on ``workers`` processes (None: one per
     core) where its folder has no :data:`PUSH_FILE` yet, written there, and put into
-    ``result``'s table as :data:`PUSH_KEY` (NaN for the other runs). The twins flown."""
+    ``result``'s table as :data:`PUSH_KEY` (NaN for the other runs). Returns the number of
+    twins flown."""
     import multiprocessing
-    import os
     from concurrent.futures import ProcessPoolExecutor
 
+    from bullet_swarm.machine import usable_cpus
     from bullet_swarm.sim import twin
     table = result.table
     done = table[table["status"] == "done"]
@@ -1253,7 +1254,7 @@ def push_costs(result, workers: int | None = None) -> int:
     todo = [k for k, f in files.items() if not f.is_file()]
     if todo:
         print(f"{len(todo)} twins without particles to fly", flush=True)
-        with ProcessPoolExecutor(max_workers=workers or os.cpu_count(),  # a fresh process
+        with ProcessPoolExecutor(max_workers=workers or usable_cpus(),  # a fresh process
                                  mp_context=multiprocessing.get_context("spawn")) as pool:
             for k, cost in zip(todo, pool.map(twin.push_cost, [result.run_dir(k) for k in todo])):
                 files[k].write_text(json.dumps(cost, indent=2))

@@ -720,10 +720,12 @@ def test_the_emission_in_place_stores_what_emit_and_append_store():
     dropped = [stores[0].append(made)]
     first, gone = stores[1].reserve(k * per)
     dropped.append(gone)
+    before = stores[1].data.copy()
     written = kernels[1].emit(first, drone, rotor, state, body, thrust, per, t0, period, step,
                               constants, draws[1])
     assert dropped == [25, 25] and stores[0].n == stores[1].n == cap
-    np.testing.assert_array_equal(stores[1].data[:, first:cap], written)
+    assert np.shares_memory(written, stores[1].data)           # written in place, not a copy
+    np.testing.assert_array_equal(stores[1].data[:, :first], before[:, :first])  # the rest kept
     assert_same_particles(stores[1].data[:, :cap], stores[0].data[:, :cap])
     np.testing.assert_array_equal(written[pt.EMITTER], np.repeat(drone, per))
     assert draws[0].random() == draws[1].random()

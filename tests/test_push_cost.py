@@ -110,7 +110,8 @@ def test_a_saved_runs_twin_flies_without_particles_and_books_a_planted_drop(tmp_
     flown = twin.twin_scenario(run)
     assert flown.downwash.enabled is False and flown.mpc.wake_feedforward is False
     assert flown.seed == sc.seed and flown.agents == sc.agents and flown.duration_s == 3.0
-    ghost = bs.simulate(flown, progress=False).log     # the twin, flown here independently
+    ghost = bs.simulate(flown, progress=False, threads=1).log   # the twin, flown here too,
+    # single-threaded as push_cost flies it
     with np.load(run / "trajectory.npz") as npz:
         saved = {k: npz[k] for k in npz.files}
     t = saved["t_s"]

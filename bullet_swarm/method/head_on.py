@@ -26,7 +26,7 @@ CONTACT_MARGIN = 0.1
 #: A pair in contact and not yet clear horizontally stays a stack (``stacked_only``) while
 #: its height difference exceeds this fraction of its horizontal distance: its line tilted
 #: up to atan(1/0.25) = 76 degrees from the vertical. The field alone completes the pass only
-#: beyond tan(phi) = (G_i + G_j) / (H_i + H_j) (docs/method.md §2.2; 45-58 degrees for the
+#: beyond tan(phi) = (G_i + G_j) / (H_i + H_j) (docs/method.md §2.2; 45-53 degrees for the
 #: offsets of a stack's sidestep, 1 for two drones on the curve), and a pair that met level
 #: (a queue's follower) is not a stack.
 LEVEL_FRACTION = 0.25

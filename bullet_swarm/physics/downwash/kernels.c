@@ -40,7 +40,7 @@
    the numbers are the same whichever thread runs a chunk and however many threads there are
    (one: the calling thread runs every chunk), and a thread that the machine slows down (a
    core busy with another process) takes fewer chunks instead of holding the others up. */
-#define MAX_CHUNKS 64
+#define MAX_CHUNKS 64      /* the chunks a call can hold (native.MAX_CHUNKS: how many it cuts) */
 /* MAX_THREADS, the threads a call may use at most: native.MAX_THREADS, as a -D flag */
 
 typedef void (*ChunkFn)(void *job, int64_t chunk, int64_t thread);

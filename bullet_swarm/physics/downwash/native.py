@@ -39,6 +39,7 @@ from bullet_swarm.machine import FreeCores, usable_cpus
 from bullet_swarm.physics.downwash import particles as pt
 from bullet_swarm.physics.downwash import cull
 from bullet_swarm.physics.downwash.cull import Culled, Rays
+from bullet_swarm.physics.downwash.params import KERNEL_THREADS_MAX
 from bullet_swarm.physics.downwash.particles import Particles
 
 _FLAGS = ["-O3", "-fno-math-errno", "-fno-trapping-math", "-ffp-contract=off", "-pthread"]
@@ -67,15 +68,15 @@ CELL_M = 1.0
 ROW_PAD = 8
 #: The kernels' work is cut into chunks (kernels.c, team_run) by its size alone, never by the
 #: threads, so the numbers do not depend on how many run: a chunk per this many particles
-#: stored (the cull) or emitted (the emission), at most MAX_CHUNKS. Below it, one chunk and
-#: no thread started (the few-drone scenarios: a thread's start costs tens of µs); above, a
-#: chunk is at least ~1 ms of work, and 8 chunks let two threads share it unevenly when one
-#: of them is slowed.
+#: stored (the cull) or emitted (the emission), rounded down, at most MAX_CHUNKS. Below twice
+#: that, one chunk and no thread started (the few-drone scenarios: a thread's start costs tens
+#: of µs); above, a chunk is at least ~1 ms of work, and 8 chunks let two threads share it
+#: unevenly when one of them is slowed.
 PER_CHUNK_STORED = 16384
 PER_CHUNK_EMITTED = 8192
 MAX_CHUNKS = 8
 #: Threads the kernels may use at most (given to kernels.c as its MAX_THREADS).
-MAX_THREADS = 16
+MAX_THREADS = KERNEL_THREADS_MAX
 
 #: What kernels.c takes from particles.py, the layout's one definition: the field rows, their
 #: count and the fates.
@@ -209,7 +210,7 @@ class Kernels:
         self._drone_of: np.ndarray | None = None
         self._rotors: RotorModel | None = None
         self._rotor_body: np.ndarray | None = None
-        self._emission_size = -1
+        self._emission_size = self._emission_rotors = -1
         self._emission_buffers(1, 1)
 
     def _run_on(self, count: int, per_chunk: int) -> tuple[int, int]:
@@ -336,11 +337,15 @@ class Kernels:
         """The birth draws (k·per,) and the disc's and directions' draws (4·k·per,) of an
         emission: views of buffers grown to the largest emission so far, whose addresses (and
         the C's scratch's: 13·k·per + 6·k) are kept in ``_emission_addresses``."""
+        if per < 1:
+            raise ValueError(f"per_rotor must be at least 1, got {per}")
         size = k * per
-        if size > self._emission_size:
-            self._emission_flat = (np.empty(size), np.empty(4 * size), np.empty(19 * size))
+        if size > self._emission_size or k > self._emission_rotors:
+            size_kept, k_kept = max(size, self._emission_size), max(k, self._emission_rotors)
+            self._emission_flat = (np.empty(size_kept), np.empty(4 * size_kept),
+                                   np.empty(13 * size_kept + 6 * k_kept))
             self._emission_addresses = tuple(_address(a) for a in self._emission_flat)
-            self._emission_size = size
+            self._emission_size, self._emission_rotors = size_kept, k_kept
         birth, u, _ = self._emission_flat
         return birth[:size], u[:4 * size]
 
@@ -378,7 +383,8 @@ class Kernels:
             self._absorbed_n = n
         if drone_of is not self._drone_of:
             self._drone_of = drone_of
-            self._drone_of_at = _address(np.ascontiguousarray(drone_of, dtype=np.int64))
+            self._drone_of_kept = np.ascontiguousarray(drone_of, dtype=np.int64)  # (kept alive)
+            self._drone_of_at = _address(self._drone_of_kept)
         rows, end, s_end = (np.ascontiguousarray(a) for a in (rays.rows, rays.end_m,
                                                               rays.s_end_m))
         if rotors is None:

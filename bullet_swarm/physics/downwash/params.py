@@ -36,6 +36,9 @@ from bullet_swarm.wake_shape import (AIR_DENSITY_KGPM3, EMIT_SPEED_FACTOR, JET_D
                                      JET_SPREADING_RATE, LIFETIME_S, ROTOR_INFLOW_GAIN,
                                      SCATTER_HALF_ANGLE_DEG, spread_sigma)
 
+#: The most threads the compiled particle kernels may run on (``kernel_threads``'s bound).
+KERNEL_THREADS_MAX = 16
+
 
 @dataclass(frozen=True)
 class DownwashParams(Section):
@@ -198,7 +201,7 @@ class DownwashParams(Section):
     physics and the other agents; the batches are small)."""
     kernel_threads: int = option(0, "threads for the compiled particle kernels (0: one plus "
                                  "one per core other processes leave free, measured)",
-                                 lo=0, hi=16)
+                                 lo=0, hi=KERNEL_THREADS_MAX)
     """Threads the compiled cull and emission may run on (native.py). Their work is cut into
     chunks by its size alone, so any number gives the same particles, rays and forces. 0: the
     calling thread plus one per core the other processes leave free, measured every half
