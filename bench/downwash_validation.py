@@ -84,9 +84,7 @@ FLIGHT_AIRFRAME = dataclasses.replace(CrazyflieParams(), name="crazyflie21_32g",
 def model_grid(params: DownwashParams, sim_s: float, seed: int = 0) -> np.ndarray:
     """The probe's downward interaction force (N, negative: down) on GRID_DZ × GRID_DXY."""
     off = np.array([[dxy, 0.0, -dz] for dz in GRID_DZ for dxy in GRID_DXY])
-    d = DownwashParams()
-    params = dataclasses.replace(params, max_particles=int(
-        3.0 * 2 * len(off) * 4 * d.emission_rate_hz * d.lifetime_s))
+    params = params.holding_wakes(2 * len(off), margin=3.0)
     f = downwash_probe(off, upper=FLIGHT_AIRFRAME, lower=FLIGHT_AIRFRAME, duration_s=sim_s,
                        seed=seed, params=params)
     return f[:, 2].reshape(len(GRID_DZ), len(GRID_DXY))
@@ -341,9 +339,7 @@ def as_flown(folder_tracks: dict[str, list[list[fl.DroneTrack]]],
     names = list(folder_tracks)
     flights = [tracks for f in names for tracks in folder_tracks[f]]
     n = sum(len(f) for f in flights)
-    d = DownwashParams()
-    params = dataclasses.replace(params, max_particles=int(
-        1.5 * n * 4 * d.emission_rate_hz * d.lifetime_s))
+    params = params.holding_wakes(n)
     out: dict[str, list[list[fl.PairSamples]]] = {f: [] for f in names}
     for seed in range(seeds):
         t0, c0 = time.perf_counter(), time.process_time()

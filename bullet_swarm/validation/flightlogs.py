@@ -336,7 +336,3 @@ def bin_forces(per_flight: Iterable[PairSamples], dz_edges_m: Sequence[float],
     return Bins(dz_e, dxy_e, mean, count.astype(int),
                 np.isfinite(per_flight_N).sum(axis=0), per_flight_N)
 
-
-def folder_samples(folder: str | Path, align: bool = True) -> list[PairSamples]:
-    """:func:`flight_forces` of every flight in ``folder``."""
-    return [flight_forces(flight(paths, align)) for paths in flights_in(folder)]

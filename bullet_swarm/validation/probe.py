@@ -17,6 +17,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from bullet_swarm.constants import PHYSICS_HZ
+
 #: Height of the upper drones: far above the ground for the offsets the probe takes.
 UPPER_Z_M = 3.5
 WARMUP_S = 0.6
@@ -84,9 +86,7 @@ def downwash_probe(offsets_m, *, upper="crazyflie21", lower="crazyflie21",
     up, lo = airframe_named(upper), airframe_named(lower)
     n = len(offsets)
     if params is None:
-        d = DownwashParams()
-        params = DownwashParams(max_particles=int(1.5 * 2 * n * 4 * d.emission_rate_hz
-                                                  * d.lifetime_s))
+        params = DownwashParams().holding_wakes(2 * n)
     side = int(np.ceil(np.sqrt(n)))
     uppers = np.array([[PAIR_SPACING_M * (i % side), PAIR_SPACING_M * (i // side), UPPER_Z_M]
                        for i in range(n)])
@@ -96,8 +96,8 @@ def downwash_probe(offsets_m, *, upper="crazyflie21", lower="crazyflie21",
     if wind_mps is not None:
         from bullet_swarm.physics.wind import Wind, WindConfig
         air = Wind(WindConfig(enabled=True, mean_mps=tuple(float(w) for w in wind_mps)),
-                   seed, 1.0 / 240.0)
-    with World(physics_hz=240.0) as world:
+                   seed, 1.0 / PHYSICS_HZ)
+    with World(physics_hz=PHYSICS_HZ) as world:
         fleet = QuadrotorFleet(world, start, agent_colors(2 * n), frames, air=air)
         fleet.add_force_source(_Hold(world.client, fleet.body_ids, start))
         system = ParticleSystem(world, fleet, params, seed=seed)

@@ -35,7 +35,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from bullet_swarm.constants import GRAVITY_MPS2
+from bullet_swarm.constants import GRAVITY_MPS2, PHYSICS_HZ
 from bullet_swarm.validation.flightlogs import DroneTrack
 
 #: Distance along x between the flights' rooms (m): far beyond a wake's lateral reach.
@@ -43,7 +43,6 @@ FLIGHT_SPACING_M = 12.0
 #: Seconds the tracks are held at their first sample before it is read (the wake reaches
 #: 2 m in 0.7 s; the flights' drones are within 0.8 m of each other).
 WARMUP_S = 0.6
-PHYSICS_HZ = 240.0
 
 
 class _Replay:
@@ -125,9 +124,7 @@ def replay_forces(flights: Sequence[Sequence[DroneTrack]], *, airframe="crazyfli
     frame = airframe_named(airframe)
     n = sum(len(f) for f in flights)
     if params is None:
-        d = DownwashParams()
-        params = DownwashParams(max_particles=int(1.5 * n * 4 * d.emission_rate_hz
-                                                  * d.lifetime_s))
+        params = DownwashParams().holding_wakes(n)
     dt = 1.0 / PHYSICS_HZ
     # a control tick of one particle window: the finest the forces are resolved, and every
     # tick holds one whole window (its impulse is booked when it starts)

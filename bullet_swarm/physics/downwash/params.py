@@ -29,7 +29,7 @@ beyond ≈ 2.5 drone diameters.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from bullet_swarm.config import PYTHON_SOURCE, ScenarioError, Section, option
 from bullet_swarm.wake_shape import (AIR_DENSITY_KGPM3, EMIT_SPEED_FACTOR, JET_DECAY_CONSTANT,
@@ -214,6 +214,13 @@ class DownwashParams(Section):
             raise ScenarioError(PYTHON_SOURCE, "emission_period_steps",
                                 self.emission_period_steps, "must be a positive multiple of "
                                 f"update_period_steps ({self.update_period_steps})")
+
+    def holding_wakes(self, drones: int, margin: float = 1.5) -> DownwashParams:
+        """These settings with ``max_particles`` raised to hold the whole wake of ``drones``
+        quadrotors, four rotors each emitting ``emission_rate_hz`` for ``lifetime_s``, times
+        ``margin`` (the probes' and replays' cap: no particle is dropped for room)."""
+        return replace(self, max_particles=int(margin * drones * 4 * self.emission_rate_hz
+                                               * self.lifetime_s))
 
     # --- derived figures ---
     @property
