@@ -494,7 +494,7 @@ def test_the_cull_comparison_fails_on_a_real_disagreement(world):
     assert_same_wake_up(never, wake_s, at_death_s)
 
 
-def _swarm_start(rng) -> np.ndarray:
+def swarm_start(rng) -> np.ndarray:
     """64 drones over 12 m × 12 m (the compiled cull's grid, more than 32 drones): 40 at random,
     24 of them with another 0.25–0.6 m above, a few cm off (their wakes hit), and 8 more packed
     on the grid's cell corners (multiples of native.CELL_M), 0.3 m apart."""
@@ -510,7 +510,7 @@ def _swarm_start(rng) -> np.ndarray:
 def _swarm_flight(max_speed_mps: float):
     """The 64-drone swarm, 0.4 s: the hits and impulses per drone."""
     with World(physics_hz=240.0) as w:
-        start = _swarm_start(np.random.default_rng(5))
+        start = swarm_start(np.random.default_rng(5))
         params = DownwashParams(lifetime_s=0.4, max_drone_speed_mps=max_speed_mps)
         fleet, system = make(w, start, params=params)
         for _ in range(8):
@@ -535,7 +535,7 @@ def test_the_grid_cull_computes_what_the_numpy_one_does_over_all_drones(world, e
     as test_the_compiled_cull_computes_what_the_numpy_one_does; also with every particle due
     and a speed bound that wakes them all again (the widest boxes)."""
     from bullet_swarm.physics.downwash import native
-    start = _swarm_start(np.random.default_rng(5))
+    start = swarm_start(np.random.default_rng(5))
     fleet, system = make(world, start, params=DownwashParams(lifetime_s=0.4))
     for _ in range(8):
         hold_step(fleet, start)

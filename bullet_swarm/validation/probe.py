@@ -13,40 +13,17 @@ wake reaches the lower drone. ``wind_mps``: a steady wind the particles drift wi
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 
 import numpy as np
 
 from bullet_swarm.constants import PHYSICS_HZ
+from bullet_swarm.validation.posed import Posed
 
 #: Height of the upper drones: far above the ground for the offsets the probe takes.
 UPPER_Z_M = 3.5
 WARMUP_S = 0.6
 CONTROL_PERIOD_S = 0.05
 PAIR_SPACING_M = 3.0
-
-
-class _Hold:
-    """A force source that puts the drones back at their start, level and at rest, before every
-    physics step (it moves bodies and adds no force)."""
-
-    moves_bodies = True
-
-    def __init__(self, client: int, body_ids: Sequence[int], start_m: np.ndarray) -> None:
-        self.client, self.body_ids, self.start_m = client, list(body_ids), start_m
-
-    def wrench(self, fleet, step_index: int, state) -> None:
-        from bullet_swarm.physics.bullet import pybullet as p
-        for bid, pos in zip(self.body_ids, self.start_m):
-            p.resetBasePositionAndOrientation(bid, pos.tolist(), [0, 0, 0, 1],
-                                              physicsClientId=self.client)
-            p.resetBaseVelocity(bid, [0, 0, 0], [0, 0, 0], physicsClientId=self.client)
-
-    def log_fields(self) -> dict:
-        return {}
-
-    def log_row(self) -> dict:
-        return {}
 
 
 def airframe_named(frame):
@@ -99,7 +76,7 @@ def downwash_probe(offsets_m, *, upper="crazyflie21", lower="crazyflie21",
                    seed, 1.0 / PHYSICS_HZ)
     with World(physics_hz=PHYSICS_HZ) as world:
         fleet = QuadrotorFleet(world, start, agent_colors(2 * n), frames, air=air)
-        fleet.add_force_source(_Hold(world.client, fleet.body_ids, start))
+        fleet.add_force_source(Posed.held(world.client, fleet.body_ids, start))
         system = ParticleSystem(world, fleet, params, seed=seed)
         fleet.add_force_source(system)
         hover = np.zeros((2 * n, 3))

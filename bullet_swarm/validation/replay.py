@@ -37,39 +37,13 @@ import numpy as np
 
 from bullet_swarm.constants import GRAVITY_MPS2, PHYSICS_HZ
 from bullet_swarm.validation.flightlogs import DroneTrack
+from bullet_swarm.validation.posed import Posed
 
 #: Distance along x between the flights' rooms (m): far beyond a wake's lateral reach.
 FLIGHT_SPACING_M = 12.0
 #: Seconds the tracks are held at their first sample before it is read (the wake reaches
 #: 2 m in 0.7 s; the flights' drones are within 0.8 m of each other).
 WARMUP_S = 0.6
-
-
-class _Replay:
-    """A force source that puts every drone at its track's pose and velocity before every
-    physics step (it moves bodies and adds no force)."""
-
-    moves_bodies = True
-
-    def __init__(self, client: int, body_ids: Sequence[int], pos_m: np.ndarray,
-                 vel_mps: np.ndarray, quat_xyzw: np.ndarray) -> None:
-        self.client, self.body_ids = client, list(body_ids)
-        self.pos_m, self.vel_mps = pos_m, vel_mps          # (steps, n, 3) each
-        self.quat_xyzw = quat_xyzw                         # (steps, n, 4)
-
-    def wrench(self, fleet, step_index: int, state) -> None:
-        from bullet_swarm.physics.bullet import pybullet as p
-        i = min(step_index, len(self.pos_m) - 1)
-        for bid, pos, vel, q in zip(self.body_ids, self.pos_m[i].tolist(),
-                                    self.vel_mps[i].tolist(), self.quat_xyzw[i].tolist()):
-            p.resetBasePositionAndOrientation(bid, pos, q, physicsClientId=self.client)
-            p.resetBaseVelocity(bid, vel, [0, 0, 0], physicsClientId=self.client)
-
-    def log_fields(self) -> dict:
-        return {}
-
-    def log_row(self) -> dict:
-        return {}
 
 
 def track_at(track: DroneTrack, t_s: np.ndarray, attitude: bool = False
@@ -148,8 +122,8 @@ def replay_forces(flights: Sequence[Sequence[DroneTrack]], *, airframe="crazyfli
     tilt_cmd[..., 2] = 0.0
     with World(physics_hz=PHYSICS_HZ) as world:
         fleet = QuadrotorFleet(world, pos[0], agent_colors(n), [frame] * n)
-        fleet.add_force_source(_Replay(world.client, fleet.body_ids, pos, vel,
-                                       tilt_quaternion(axis)))
+        fleet.add_force_source(Posed(world.client, fleet.body_ids, pos, vel,
+                                     tilt_quaternion(axis)))
         system = ParticleSystem(world, fleet, params, seed=seed)
         fleet.add_force_source(system)
         force = np.empty((ticks, n, 3))
