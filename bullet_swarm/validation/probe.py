@@ -13,7 +13,6 @@ wake reaches the lower drone. ``wind_mps``: a steady wind the particles drift wi
 
 from __future__ import annotations
 
-
 import numpy as np
 
 from bullet_swarm.constants import PHYSICS_HZ
