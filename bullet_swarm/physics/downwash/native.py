@@ -143,6 +143,25 @@ def _rows(array: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(array, dtype=np.float64)
 
 
+class _Kept:
+    """A caller's constant array as the C reads it: its contiguous copy of ``dtype`` and that
+    copy's address, made again only when another object comes (``address``). The copy is
+    referenced here, so the address stays valid while it is kept."""
+
+    def __init__(self, dtype: type) -> None:
+        self._dtype = dtype
+        self._of: np.ndarray | None = None
+        self._copy: np.ndarray | None = None
+        self._at = 0
+
+    def address(self, array: np.ndarray) -> int:
+        if array is not self._of:
+            self._of = array
+            self._copy = np.ascontiguousarray(array, dtype=self._dtype)
+            self._at = _address(self._copy)
+        return self._at
+
+
 class RotorModel(NamedTuple):
     """What :meth:`Kernels.absorb` makes the drones' rotor discs from, with the window's
     state and thrusts (as ``ParticleSystem._discs`` makes hits.RotorDiscs): each rotor's
@@ -207,9 +226,11 @@ class Kernels:
         self._data = _address(parts.data)
         self._grid_n = -1
         self._absorbed_n = -1
-        self._drone_of: np.ndarray | None = None
-        self._rotors: RotorModel | None = None
-        self._rotor_body: np.ndarray | None = None
+        # the callers' constants: which body is which drone, the rotors' body positions and
+        # the rotor model's arrays
+        self._drone_of = _Kept(np.int64)
+        self._rotor_body, self._rotor_inv_2rhoA, self._rotor_r2 = (_Kept(np.float64)
+                                                                  for _ in range(3))
         self._emission_size = self._emission_rotors = -1
         self._emission_buffers(1, 1)
 
@@ -318,14 +339,11 @@ class Kernels:
         state = np.ascontiguousarray(state, dtype=np.float64)
         drone = np.ascontiguousarray(drone, dtype=np.int64)
         rotor = np.ascontiguousarray(rotor, dtype=np.int64)
-        if rotor_body_m is not self._rotor_body:          # (the caller's constant)
-            self._rotor_body = rotor_body_m
-            self._rotor_body_kept = np.ascontiguousarray(rotor_body_m, dtype=np.float64)
-            self._rotor_body_at = _address(self._rotor_body_kept)
         thrust = np.ascontiguousarray(thrust_N, dtype=np.float64)
         birth_at, u_at, work_at = self._emission_addresses
+        body_at = self._rotor_body.address(rotor_body_m)
         self._lib.emit_rotors(k, per, _address(drone), _address(rotor), _address(state),
-                              state.shape[1], self._rotor_body_at, _address(thrust), u_at,
+                              state.shape[1], body_at, _address(thrust), u_at,
                               birth_at, t_start_s, period_s, float(birth_step), c.speed_factor,
                               c.inv_2rhoA, c.decay, c.core_factor, c.prop_radius_m, c.sigma,
                               c.neg_tail, c.two_pi, c.inv_rate_s, c.lifetime_s, c.profile,
@@ -381,29 +399,21 @@ class Kernels:
                               np.empty(3, dtype=np.int64))
             self._absorbed_at = tuple(_address(a) for a in self._absorbed)
             self._absorbed_n = n
-        if drone_of is not self._drone_of:
-            self._drone_of = drone_of
-            self._drone_of_kept = np.ascontiguousarray(drone_of, dtype=np.int64)  # (kept alive)
-            self._drone_of_at = _address(self._drone_of_kept)
         rows, end, s_end = (np.ascontiguousarray(a) for a in (rays.rows, rays.end_m,
                                                               rays.s_end_m))
         if rotors is None:
             disc_args: tuple = (0, None, None, None, None, 0.0)
         else:
-            if rotors is not self._rotors:
-                kept = [np.ascontiguousarray(a, dtype=np.float64)
-                        for a in (rotors.body_m, rotors.inv_2rhoA, rotors.radius2_m2)]
-                self._rotors, self._rotor_arrays = rotors, kept     # (kept referenced)
-                self._rotor_at = tuple(_address(a) for a in kept)
             if thrust_N is None:
                 raise ValueError("the rotor model needs the rotors' thrusts")
             thrust = np.ascontiguousarray(thrust_N, dtype=np.float64)
-            body_at, inv_at, r2_at = self._rotor_at
-            disc_args = (1, body_at, _address(thrust), inv_at, r2_at, rotors.gain)
+            disc_args = (1, self._rotor_body.address(rotors.body_m), _address(thrust),
+                         self._rotor_inv_2rhoA.address(rotors.inv_2rhoA),
+                         self._rotor_r2.address(rotors.radius2_m2), rotors.gain)
         # (the arrays stay referenced here for the call's duration)
         self._lib.absorb(k, _address(uid), _address(hit_rows), _address(rows), _address(end),
-                         _address(s_end), self._drone_of_at, len(drone_of), ground_uid,
-                         self._data, self._stride, n, state_at, state.shape[1], vel_at,
+                         _address(s_end), self._drone_of.address(drone_of), len(drone_of),
+                         ground_uid, self._data, self._stride, n, state_at, state.shape[1], vel_at,
                          vel_stride, *self._absorbed_at, *disc_args)
         return self._absorbed
 
