@@ -507,14 +507,21 @@ def swarm_start(rng) -> np.ndarray:
     return np.vstack([lower, upper, corners])
 
 
+def fly_swarm(world, **params):
+    """The 64-drone swarm (:func:`swarm_start`, seed 5) in ``world`` with
+    DownwashParams(lifetime_s=0.4, **params), held at its start for 8 control periods (its
+    wakes reaching the drones below): (fleet, particle system)."""
+    start = swarm_start(np.random.default_rng(5))
+    fleet, system = make(world, start, params=DownwashParams(lifetime_s=0.4, **params))
+    for _ in range(8):
+        hold_step(fleet, start)
+    return fleet, system
+
+
 def _swarm_flight(max_speed_mps: float):
     """The 64-drone swarm, 0.4 s: the hits and impulses per drone."""
     with World(physics_hz=240.0) as w:
-        start = swarm_start(np.random.default_rng(5))
-        params = DownwashParams(lifetime_s=0.4, max_drone_speed_mps=max_speed_mps)
-        fleet, system = make(w, start, params=params)
-        for _ in range(8):
-            hold_step(fleet, start)
+        _, system = fly_swarm(w, max_drone_speed_mps=max_speed_mps)
         return system.totals()
 
 
@@ -535,10 +542,7 @@ def test_the_grid_cull_computes_what_the_numpy_one_does_over_all_drones(world, e
     as test_the_compiled_cull_computes_what_the_numpy_one_does; also with every particle due
     and a speed bound that wakes them all again (the widest boxes)."""
     from bullet_swarm.physics.downwash import native
-    start = swarm_start(np.random.default_rng(5))
-    fleet, system = make(world, start, params=DownwashParams(lifetime_s=0.4))
-    for _ in range(8):
-        hold_step(fleet, start)
+    fleet, system = fly_swarm(world)
     compiled = native.compiled_kernels(system.particles)
     if compiled is None:
         pytest.skip("no C compiler")

@@ -13,7 +13,7 @@ from bullet_swarm.physics.downwash import DownwashParams, native
 from bullet_swarm.physics.downwash import particles as pt
 from bullet_swarm.physics.downwash.particles import CHECK_T, Particles
 from bullet_swarm.physics.world import World
-from test_downwash import DT_S, WINDOW_S, swarm_start, hold_step, make
+from test_downwash import DT_S, WINDOW_S, fly_swarm
 
 
 @pytest.fixture(autouse=True)
@@ -32,10 +32,7 @@ def _window_case():
     """The 64-drone swarm mid-flight, every particle due (a speed bound that wakes them all):
     (world, particles, the window's arguments, the particle state before it)."""
     world = World(physics_hz=240.0)
-    start = swarm_start(np.random.default_rng(5))
-    fleet, system = make(world, start, params=DownwashParams(lifetime_s=0.4))
-    for _ in range(8):
-        hold_step(fleet, start)
+    fleet, system = fly_swarm(world)
     parts = system.particles
     t0 = fleet.step_index * DT_S
     before = parts.data.copy()
@@ -110,11 +107,7 @@ def _threaded_flight(threads: int):
     """The 64-drone swarm for 0.4 s with the kernels on ``threads``: its totals and the drones'
     state at the end."""
     with World(physics_hz=240.0) as world:
-        start = swarm_start(np.random.default_rng(5))
-        params = DownwashParams(lifetime_s=0.4, kernel_threads=threads)
-        fleet, system = make(world, start, params=params)
-        for _ in range(8):
-            hold_step(fleet, start)
+        fleet, system = fly_swarm(world, kernel_threads=threads)
         assert system.kernels is not None and system.kernels.threads == threads
         return system.totals(), fleet.state(), system.kernels.threads_used
 
