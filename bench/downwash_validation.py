@@ -81,6 +81,17 @@ FLIGHT_AIRFRAME = dataclasses.replace(CrazyflieParams(), name="crazyflie21_32g",
                                       mass_kg=fl.CRAZYFLIE_MASS_KG)
 
 
+def bin_cells(i: int, j: int) -> str:
+    """The table cells of bin (Δz i, Δxy j): its two ranges, m."""
+    return (f"{DZ_EDGES[i]:.2f}–{DZ_EDGES[i + 1]:.2f} | "
+            f"{DXY_EDGES[j]:.2f}–{DXY_EDGES[j + 1]:.2f}")
+
+
+def spread_cell(lo: np.ndarray, hi: np.ndarray, i: int, j: int) -> str:
+    """The cell of a bin's spread over the folders, N ("–" where it has none)."""
+    return f"{lo[i, j]:+.3f} … {hi[i, j]:+.3f}" if np.isfinite(lo[i, j]) else "–"
+
+
 def model_grid(params: DownwashParams, sim_s: float, seed: int = 0) -> np.ndarray:
     """The probe's downward interaction force (N, negative: down) on GRID_DZ × GRID_DXY."""
     off = np.array([[dxy, 0.0, -dz] for dz in GRID_DZ for dxy in GRID_DXY])
@@ -313,11 +324,8 @@ def main() -> None:
                 if meas.samples[i, j] < MIN_SAMPLES:
                     continue
                 m, g = meas.mean_N[i, j], mod.mean_N[i, j]
-                spread = (f"{lo[i, j]:+.3f} … {hi[i, j]:+.3f}" if np.isfinite(lo[i, j])
-                          else "–")
-                print(f"| {DZ_EDGES[i]:.2f}–{DZ_EDGES[i + 1]:.2f} | {DXY_EDGES[j]:.2f}–"
-                      f"{DXY_EDGES[j + 1]:.2f} | {meas.samples[i, j]} ({meas.flights[i, j]}) "
-                      f"| {m:+.4f} | {spread} | {g:+.4f} | {g / m:.2f} | "
+                print(f"| {bin_cells(i, j)} | {meas.samples[i, j]} ({meas.flights[i, j]}) "
+                      f"| {m:+.4f} | {spread_cell(lo, hi, i, j)} | {g:+.4f} | {g / m:.2f} | "
                       f"{plate.mean_N[i, j]:+.4f} |")
     print("\nmodel grid (N, downward force negative), rows Δz, columns Δxy:")
     print("| Δz \\ Δxy | " + " | ".join(f"{x:.3f}" for x in GRID_DXY) + " |")
@@ -418,12 +426,10 @@ def print_as_flown(groups, folder_tracks, folder_samples, flown, grid, lo, hi,
                     f"{v[:, i, j].mean() / m:.2f}" for v in variants)
                 mid = 0.5 * (DZ_EDGES[i] + DZ_EDGES[i + 1])
                 tau = float(time_to_travel(np.array(mid), u0, core, 2 * u0 * core))
-                spread = (f"{lo[i, j]:+.3f} … {hi[i, j]:+.3f}" if np.isfinite(lo[i, j])
-                          else "–")
-                print(f"| {DZ_EDGES[i]:.2f}–{DZ_EDGES[i + 1]:.2f} | {DXY_EDGES[j]:.2f}–"
-                      f"{DXY_EDGES[j + 1]:.2f} | {meas.samples[i, j]} | {m:+.4f} | {spread} | "
-                      f"{h:+.4f} | {h / m:.2f} | {flown_cells} | {speed[i, j]:.2f} | "
-                      f"{100 * speed[i, j] * tau:.1f} | {100 * shift[i, j]:.1f} |")
+                print(f"| {bin_cells(i, j)} | {meas.samples[i, j]} | {m:+.4f} | "
+                      f"{spread_cell(lo, hi, i, j)} | {h:+.4f} | {h / m:.2f} | {flown_cells} | "
+                      f"{speed[i, j]:.2f} | {100 * speed[i, j] * tau:.1f} | "
+                      f"{100 * shift[i, j]:.1f} |")
 
 
 def plot(results, folder_samples, groups, grid, plate, out: Path,
