@@ -275,15 +275,8 @@ def _compare_folders(args) -> int:
     if not args.quiet:
         print(md.read_text())
         print(f"outputs in {out_dir}")
-    _say_if_plots_skipped()
+    extras.say_skipped(extras.plots_skipped())      # (for all its runs)
     return 0
-
-
-def _say_if_plots_skipped() -> None:
-    """The one line of a comparison without the ``plots`` extra (for all its runs)."""
-    skipped = extras.plots_skipped()
-    if skipped is not None:
-        print(f"bullet_swarm: {skipped}", file=sys.stderr)
 
 
 def _compare(args) -> int:
@@ -325,7 +318,7 @@ def _compare(args) -> int:
     if not args.quiet:
         print(md.read_text())
         print(f"outputs in {out_dir}")
-    _say_if_plots_skipped()
+    extras.say_skipped(extras.plots_skipped())      # (for all its runs)
     stopped = signals.received() or (signal.SIGINT if any(
         s.get("interrupted") for s in summaries.values()) else None)
     if stopped:

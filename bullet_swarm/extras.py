@@ -16,6 +16,7 @@ without matplotlib writes everything else, and its command line prints
 from __future__ import annotations
 
 import importlib.util
+import sys
 from collections.abc import Sequence
 
 #: The modules each extra brings, as imported (the packages of pyproject.toml's extras).
@@ -95,3 +96,10 @@ def plots_skipped() -> str | None:
     """The line of a run, a comparison, a flight or a sweep without the ``plots`` extra (the
     PNG plots left out, the rest written), or None when matplotlib is installed."""
     return skipped_message("plots", "PNG plots")
+
+
+def say_skipped(line: str | None) -> None:
+    """A command line's one line on stderr for a part it left out (``line``, e.g.
+    :func:`plots_skipped`'s or a summary's ``"plots_skipped"``); nothing for None or ""."""
+    if line:
+        print(f"bullet_swarm: {line}", file=sys.stderr)

@@ -19,7 +19,7 @@ import signal
 import sys
 import warnings
 
-from bullet_swarm import registry, report
+from bullet_swarm import extras, registry, report
 from bullet_swarm import scenario as scenario_mod
 from bullet_swarm.config import RENDERERS, solver_names
 from bullet_swarm.output.paths import (FOLDER_TO_CREATE, OutputError, new_file,
@@ -226,8 +226,7 @@ def _run(args) -> int:
     if s.get("solver_failures"):
         print(f"bullet_swarm: warning: {s['solver_failures']} agent-ticks had failed solves "
               "(those agents braked); see solver_ok in trajectory.npz", file=sys.stderr)
-    if s.get("plots_skipped"):
-        print(f"bullet_swarm: {s['plots_skipped']}", file=sys.stderr)
+    extras.say_skipped(s.get("plots_skipped"))
     if result.interrupted or signals.received():   # also one that came as outputs were written
         return signals.exit_code(signals.received() or signal.SIGINT)
     failed = unwritten_line(out_dir, s)

@@ -20,6 +20,7 @@ import sys
 import time
 from typing import TYPE_CHECKING
 
+from bullet_swarm import extras
 from bullet_swarm import scenario as scenario_mod
 from bullet_swarm.fly.link import LinkUnavailable
 from bullet_swarm.output.paths import FOLDER_TO_CREATE, OutputError, new_run_dir, path_arg
@@ -166,8 +167,7 @@ def _fly(args, sc) -> int:
         print(f"  deadlines missed  {f['deadlines_missed']} of {f['ticks']} ticks; state age "
               f"p95 {1000 * (f['state_age_p95_s'] or 0):.1f} ms")
         print(f"  outputs in {out_dir}")
-    if summary.get("plots_skipped"):
-        print(f"bullet_swarm: {summary['plots_skipped']}", file=sys.stderr)
+    extras.say_skipped(summary.get("plots_skipped"))
     if flight.stopped_by is not None:
         return signals.exit_code(getattr(signal, flight.stopped_by))
     if flight.landed_early:

@@ -17,7 +17,7 @@ import argparse
 import signal
 import sys
 
-from bullet_swarm import resources
+from bullet_swarm import extras, resources
 from bullet_swarm.config import ScenarioError
 from bullet_swarm.extras import MissingExtra
 from bullet_swarm.output.paths import OutputError, path_arg
@@ -104,8 +104,7 @@ def _sweep(args) -> int:
         print(f"  aggregates: {result.folder / 'aggregate.md'} (and .csv)")
         for p in result.plots:
             print(f"  plot: {p}")
-    if result.plots_skipped:   # the sweep's plots and its runs' (run_plots)
-        print(f"bullet_swarm: {result.plots_skipped}", file=sys.stderr)
+    extras.say_skipped(result.plots_skipped)   # the sweep's plots and its runs' (run_plots)
     if result.interrupted:
         if result.missing:
             print(f"bullet_swarm: {result.missing} runs not done; run the same command again "
