@@ -9,7 +9,8 @@ reference, CPU ms per tick), with the tick's stages timed (the controllers' step
 fleet's step, the state and log reads and the contacts after it, the log's record), and
 with the parts inside them timed (in the controllers' step the field's horizon, the
 right-hand rule, the avoidance rows and the MPC; in the others every PyBullet call: physics
-steps, state reads, wrench applies, ray batches, closest points; the particle system's
+steps, state reads, wrench applies, ray batches, closest points, and the fleet's reads and
+applies of all its bodies at once (physics/bodies.py); the particle system's
 compiled kernels and ray casts), each PyBullet call booked to the stage it is made in. The
 same scenario and seed fly the same trajectory each time, so the three count the same calls.
 
@@ -35,6 +36,7 @@ from ab_speed import set_pair
 from clocks import header, load_average
 
 import bullet_swarm as bs
+from bullet_swarm.physics.bodies import Bodies
 from bullet_swarm.physics.bullet import pybullet
 from bullet_swarm.physics.downwash import hits as hits_module
 from bullet_swarm.physics.downwash.native import Kernels
@@ -50,7 +52,9 @@ PYBULLET_CALLS = ("stepSimulation", "getBasePositionAndOrientation", "getBaseVel
 #: The parts timed inside another part (booked in both: shown under it).
 INSIDE = {"particles.wrench": ("kernels.window", "kernels.emit", "kernels.compact",
                                "kernels.absorb", "hits.cast"),
-          "hits.cast": ("rayTestBatch",)}
+          "hits.cast": ("rayTestBatch",),
+          "bodies.read": ("getBasePositionAndOrientation", "getBaseVelocity"),
+          "bodies.apply": ("applyExternalForce", "applyExternalTorque")}
 #: The stages of a tick, in the order a tick runs them.
 STAGES = ("controller.step", "fleet.step", "fleet.state", "fleet.contacts", "fleet.log_row",
           "log.record")
@@ -113,6 +117,10 @@ def loop(sc, timers: Timers | None = None, inside: bool = False) -> tuple[float,
         for name in PYBULLET_CALLS:
             timers.wrap(pybullet, name, name)
         timers.wrap(hits_module, "cast", "hits.cast")
+        # the fleet's reads and applies of all drones at once (their per-body PyBullet calls
+        # are booked inside them where the C API is not reached)
+        timers.wrap(Bodies, "read", "bodies.read")
+        timers.wrap(Bodies, "apply", "bodies.apply")
         # the particles' compiled kernels: methods of their class, wrapped before the run's
         # objects exist (the particle system keeps bound methods)
         for name in ("window", "emit", "compact", "absorb"):

@@ -2,10 +2,11 @@
 with a firmware-like flight controller, by the plan's full-state set-points: ``track``, or
 by a set-point held as a Crazyflie's firmware holds a streamed one: ``hold``).
 
-Owns the drones' PyBullet bodies and the per-physics-step loop: measured state (one pose and one
-velocity read per drone) → inner loop, motor lag and rotor wrench (kernel.py: control.py and
-rotors.py compiled into one function) → the force sources' wrenches (the downwash particles,
-test fixtures), summed → the total wrench applied to the bodies → ``p.stepSimulation``. It
+Owns the drones' PyBullet bodies and the per-physics-step loop: measured state (every drone's
+pose and velocity in one call, physics/bodies.py) → inner loop, motor lag and rotor wrench
+(kernel.py: control.py and rotors.py compiled into one function) → the force sources'
+wrenches (the downwash particles, test fixtures), summed → the total wrench applied to the
+bodies (one call) → ``p.stepSimulation``. It
 offers the :class:`~bullet_swarm.models.base.Fleet` interface of every model, so the swarm loop
 can use either, and declares what it offers beyond it (``capabilities``: attitude, rotors and
 force sources; full-state set-points when its flight controller takes them) and what it adds
@@ -48,14 +49,14 @@ PyBullet specifics handled here:
   at that moment; the fleet applies its wrench in LINK_FRAME at the centre of mass, after the
   sources, so a source that moves a body (tests pin sensor drones) neither gives it a moment
   arm nor leaves the rotor thrust pointing along a stale body z;
-* reads and applies pass the client id positionally: keyword parsing costs ~30 % of a call.
+* the per-body Python calls left (and physics/bodies.py's fallback) pass the client id
+  positionally: keyword parsing costs ~30 % of a call.
 """
 
 from __future__ import annotations
 
 from dataclasses import replace
 from functools import lru_cache
-from itertools import chain
 from collections.abc import Sequence
 
 import numpy as np
@@ -67,11 +68,12 @@ from bullet_swarm.models.base import (QUADROTOR_CAPABILITIES, ForceSource,
 from bullet_swarm.models.quadrotor.control import ControllerGains, GeometricController
 from bullet_swarm.models.quadrotor.flight import (FLIGHT_CONTROLLERS, FullStateLoop,
                                                  SetpointStream)
-from bullet_swarm.models.quadrotor.kernel import (STATE_SIZE, CompiledStep, GroupedStep,
+from bullet_swarm.models.quadrotor.kernel import (CompiledStep, GroupedStep,
                                                   reference_step)
 from bullet_swarm.airframes import Airframe
 from bullet_swarm.models.quadrotor.rotors import (MotorLag, body_torques_Nm, rotor_thrusts_N,
                                                   yaw_reaction_torque_Nm)
+from bullet_swarm.physics.bodies import Bodies
 from bullet_swarm.physics.bullet import pybullet as p
 from bullet_swarm.physics.wind import Wind
 from bullet_swarm.physics.world import World
@@ -110,7 +112,6 @@ URDF_FLAGS = (p.URDF_USE_INERTIA_FROM_FILE | p.URDF_USE_IMPLICIT_CYLINDER
               | p.URDF_ENABLE_CACHED_GRAPHICS_SHAPES)
 
 _ORIGIN = (0.0, 0.0, 0.0)
-_flatten = chain.from_iterable
 #: ndarray.min without its Python wrapper (the same reduction): called at every physics step.
 _lowest = np.minimum.reduce
 
@@ -153,6 +154,10 @@ class QuadrotorFleet:
         to step and to read) or, False, a one-link btMultiBody (reduced coordinates; for
         tests: the two fly the same within the integrators' rounding, see the module
         docstring).
+    compiled_io : bool
+        Read the drones' states and apply their wrenches through PyBullet's C API, one call
+        for all drones (physics/bodies.py), where it can be reached; False: PyBullet's
+        per-body Python calls always (the same numbers, slower).
     per_rotor_reference : bool
         For tests only: run the inner loop in numpy (``kernel.reference_step``) and apply each
         rotor's thrust at its position plus the yaw torque (5 PyBullet calls per drone, before
@@ -187,7 +192,8 @@ class QuadrotorFleet:
                  gains: ControllerGains = ControllerGains(), *,
                  per_rotor_reference: bool = False, air: Wind | None = None,
                  flight: str = "paper", setpoint_anchor: str = "setpoint",
-                 flight_controller=None, rigid_bodies: bool = True) -> None:
+                 flight_controller=None, rigid_bodies: bool = True,
+                 compiled_io: bool = True) -> None:
         positions_m = np.asarray(positions_m, dtype=float)
         colors = np.asarray(colors, dtype=float)
         if positions_m.ndim != 2 or positions_m.shape[1] != 3:
@@ -224,6 +230,7 @@ class QuadrotorFleet:
                                     physicsClientId=self._cid)
             self.body_ids.append(bid)
         world.body_ids.extend(self.body_ids)
+        self._bodies = Bodies(self._cid, self.body_ids, compiled=compiled_io)
         self.n = n
         self._ground_id = world.ground_id
         self._ground_pairs_on = True                   # PyBullet's default
@@ -325,12 +332,9 @@ class QuadrotorFleet:
 
     # ----- measured state -----
     def _read(self) -> np.ndarray:
-        """(n, 13) state, kernel.py's layout: one pose and one velocity call per drone."""
-        cid = self._cid
-        get_pose, get_velocity = p.getBasePositionAndOrientation, p.getBaseVelocity
-        values = _flatten(_flatten(get_pose(b, cid) + get_velocity(b, cid)
-                                   for b in self.body_ids))
-        return np.fromiter(values, float, STATE_SIZE * self.n).reshape(self.n, STATE_SIZE)
+        """(n, 13) state, kernel.py's layout (physics/bodies.py: one C call for all drones, or
+        one pose and one velocity call per drone)."""
+        return self._bodies.read()
 
     def state(self) -> tuple[np.ndarray, np.ndarray]:
         """(positions_m (n, 3), velocities_mps (n, 3)) of the centres of mass, world frame."""
@@ -339,8 +343,7 @@ class QuadrotorFleet:
 
     def attitude_xyzw(self) -> np.ndarray:
         """Orientations, (n, 4) quaternions xyzw (PyBullet's order), body → world."""
-        return np.array([p.getBasePositionAndOrientation(b, self._cid)[1]
-                         for b in self.body_ids])
+        return self._read()[:, 3:7]
 
     #: The former name of :meth:`attitude_xyzw`.
     attitude_quat = attitude_xyzw
@@ -530,12 +533,8 @@ class QuadrotorFleet:
     def _apply_and_step(self, forces: np.ndarray, torques: np.ndarray) -> None:
         """Each body's wrench (n, 3) N and (n, 3) N·m, body frame, at its centre, then one
         physics step."""
-        cid, link_frame = self._cid, p.LINK_FRAME
-        apply_force, apply_torque = p.applyExternalForce, p.applyExternalTorque
-        for bid, f_i, tau_i in zip(self.body_ids, forces.tolist(), torques.tolist()):
-            apply_force(bid, -1, f_i, _ORIGIN, link_frame, cid)
-            apply_torque(bid, -1, tau_i, link_frame, cid)
-        p.stepSimulation(cid)
+        self._bodies.apply(forces, torques)
+        p.stepSimulation(self._cid)
         self.step_index += 1
 
     def _heights_now(self, raw: np.ndarray) -> np.ndarray:
