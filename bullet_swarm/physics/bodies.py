@@ -155,7 +155,6 @@ class Bodies:
         self.n = len(self.body_ids)
         self._uids = np.asarray(self.body_ids, dtype=np.int32)
         self._api: CApi | None = None
-        self._handle = 0
         if not (compiled and self.n):
             return
         api = locate()
@@ -164,7 +163,11 @@ class Bodies:
             return
         out = np.empty((self.n, STATE_SIZE))
         if api.read(handle, self._uids, out) == -1 and np.array_equal(out, self._read_python()):
-            self._api, self._handle = api, handle
+            self._api = api
+            # the C calls' constant leading arguments: the API table, the client, the bodies
+            self._head = (ctypes.addressof(api.functions), handle, address(self._uids), self.n)
+            self._read_states = api.library.read_states
+            self._apply_wrenches = api.library.apply_wrenches
         else:
             warnings.warn(f"PyBullet client {client}: the C API's reading of its bodies "
                           "differs from PyBullet's; using the per-body Python calls",
@@ -178,11 +181,10 @@ class Bodies:
     def read(self) -> np.ndarray:
         """(n, 13) states, world frame: position, quaternion xyzw, linear velocity, angular
         velocity (a new array)."""
-        api = self._api
-        if api is None:
+        if self._api is None:
             return self._read_python()
         out = np.empty((self.n, STATE_SIZE))
-        failed = api.read(self._handle, self._uids, out)
+        failed = self._read_states(*self._head, address(out))
         if failed != -1:
             raise RuntimeError(f"PyBullet client {self.client} could not read body "
                                f"{self.body_ids[failed]}")
@@ -199,8 +201,7 @@ class Bodies:
         """Each body's force (n, 3) N at its base origin and torque (n, 3) N·m, both in its
         link (body) frame, for the next ``stepSimulation`` (which clears them): force first,
         as PyBullet's applyExternalForce then applyExternalTorque per body."""
-        api = self._api
-        if api is None:
+        if self._api is None:
             cid, link_frame = self.client, p.LINK_FRAME
             apply_force, apply_torque = p.applyExternalForce, p.applyExternalTorque
             origin = (0.0, 0.0, 0.0)
@@ -213,6 +214,5 @@ class Bodies:
         if forces_N.shape != (self.n, 3) or torques_Nm.shape != (self.n, 3):
             raise ValueError(f"forces and torques must have shape ({self.n}, 3), got "
                              f"{forces_N.shape} and {torques_Nm.shape}")
-        api.library.apply_wrenches(ctypes.addressof(api.functions), self._handle,
-                                   address(self._uids), self.n, address(forces_N),
-                                   address(torques_Nm), p.LINK_FRAME)
+        self._apply_wrenches(*self._head, address(forces_N), address(torques_Nm),
+                             p.LINK_FRAME)
