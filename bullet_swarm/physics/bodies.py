@@ -19,7 +19,7 @@ client id). Its place is read from the module's ELF symbol table, which the Linu
 sit where the table says) before it reads anything, and :class:`Bodies` checks every new
 handle by reading all its bodies both ways and comparing. Where any of that fails (no ELF
 symbol table: macOS, Windows, a stripped build; no C compiler; a mismatch) the Python calls
-run, with one warning per process: the same numbers, slower.
+run, the same numbers, slower: silently off Linux, else with one warning per process.
 """
 
 from __future__ import annotations
@@ -27,6 +27,7 @@ from __future__ import annotations
 import ctypes
 import mmap
 import struct
+import sys
 import warnings
 from importlib import resources
 from itertools import chain
@@ -139,7 +140,10 @@ _C_API = CompiledOnce("PyBullet's C API for many bodies", _build,
 
 def locate() -> CApi | None:
     """The C API (built and checked once per process), or None where it cannot be reached
-    here (one RuntimeWarning says why)."""
+    here: silently off Linux (pybullet's other wheels are not ELF files), else with one
+    RuntimeWarning that says why (a stripped build, no C compiler)."""
+    if not sys.platform.startswith("linux"):
+        return None
     return _C_API.get()
 
 
