@@ -218,6 +218,10 @@ def main() -> None:
     parser.add_argument("--flown-seeds", type=int, default=2,
                         help="seeds of the model as flown (the flights replayed), averaged; "
                              "0: skip it")
+    parser.add_argument("--fit-flown", action="store_true",
+                        help="fit κ on the calibration group as flown (tilted as logged, "
+                             "--flown-seeds seeds) for S (with --scan: each S of the scan), "
+                             "judge every group against the goals, and stop")
     parser.add_argument("--out", type=Path, default=ROOT / "docs")
     parser.add_argument("--write-calibration", action="store_true",
                         help="write tests/data/downwash_calibration.json")
@@ -263,6 +267,10 @@ def main() -> None:
     base = DownwashParams(speed_profile=args.speed_profile)
     if args.spreading is not None:
         base = jet(base, args.spreading, tied=False)
+    if args.fit_flown:
+        scan = ([jet(base, sp, tied) for sp, tied in SPREADING_SCAN] if args.scan else [base])
+        fit_flown(groups, folder_tracks, folder_samples, scan, max(1, args.flown_seeds))
+        return
     if args.fit and args.scan:
         print(f"\nfit on the calibration group ({use.sum()} bins): spreading rate S scanned "
               "(B = 5.8 or (B·S)/S, cone at 3.1 σ), κ by least squares for each")
@@ -335,6 +343,65 @@ def main() -> None:
     tilted = (print_as_flown(groups, folder_tracks, folder_samples, flown, grid, lo, hi, base)
               if flown is not None else {})
     plot(results, folder_samples, groups, grid, grids["plate"], args.out, tilted)
+
+
+#: The goals' bands of model / measured (docs/validation.md, "Goals"): on the axis over Δz
+#: 0.2–0.6 m, ±30 %; 5–10 cm off it, ±40 %, at every depth binned.
+ON_AXIS_BAND, OFF_AXIS_BAND, ON_AXIS_DZ = (0.7, 1.3), (0.6, 1.4), (0.2, 0.6)
+
+
+def goal_ratios(meas: fl.Bins, mod: fl.Bins) -> tuple[np.ndarray, np.ndarray, np.ndarray,
+                                                       np.ndarray]:
+    """(Δz centres, ratios) on the axis within ON_AXIS_DZ and (Δz centres, ratios) 5–10 cm
+    off it, over the bins of at least MIN_SAMPLES measured samples."""
+    centre = 0.5 * (meas.dz_edges_m[:-1] + meas.dz_edges_m[1:])
+    full = meas.samples >= MIN_SAMPLES
+    on = full[:, 0] & (centre > ON_AXIS_DZ[0]) & (centre < ON_AXIS_DZ[1])
+    off = full[:, 1]
+    ratio = mod.mean_N / meas.mean_N
+    return centre[on], ratio[on, 0], centre[off], ratio[off, 1]
+
+
+def fit_flown(groups: dict[str, list[str]], folder_tracks, folder_samples,
+              scan: list[DownwashParams], seeds: int) -> None:
+    """For each jet of ``scan``: the flights replayed tilted as logged with κ = 0 and κ = 1
+    (the force is linear in κ, the tracks being imposed), κ fitted on the calibration bins as
+    flown (:func:`fit_gain`), and every group's ratios against the goals' bands."""
+    def mean_over_seeds(flown, f):
+        return [s.with_forces(np.mean([flown[f][k][i].force_z_N for k in range(seeds)], axis=0))
+                for i, s in enumerate(folder_samples[f])]
+
+    cal_name = next(iter(CALIBRATION))
+    print(f"\nκ fitted as flown (tilted as logged, {seeds} seed(s)); ratio = model / measured; "
+          f"goals: on the axis {ON_AXIS_DZ[0]}–{ON_AXIS_DZ[1]} m within "
+          f"{ON_AXIS_BAND[0]}–{ON_AXIS_BAND[1]}, 5–10 cm off it within "
+          f"{OFF_AXIS_BAND[0]}–{OFF_AXIS_BAND[1]}")
+    print("| S | κ as flown | group | on the axis: range (bins out) | 5–10 cm: range (bins out) "
+          "| the bins out (Δz centre: ratio) |\n|---:|---:|---|---|---|---|")
+    for params in scan:
+        model = {}
+        for gain in (0.0, 1.0):
+            flown = as_flown(folder_tracks, folder_samples,
+                             dataclasses.replace(params, rotor_inflow_gain=gain), seeds, True)
+            model[gain] = {name: fl.bin_forces([s for f in folders
+                                                for s in mean_over_seeds(flown, f)],
+                                               DZ_EDGES, DXY_EDGES)
+                           for name, folders in groups.items()}
+        meas = {name: fl.bin_forces([s for f in folders for s in folder_samples[f]],
+                                    DZ_EDGES, DXY_EDGES) for name, folders in groups.items()}
+        kappa = fit_gain(meas[cal_name], model[0.0][cal_name], model[1.0][cal_name])
+        for name in groups:
+            zero, one = model[0.0][name], model[1.0][name]
+            mod = dataclasses.replace(zero, mean_N=zero.mean_N + kappa * (one.mean_N - zero.mean_N))
+            z_on, on, z_off, off = goal_ratios(meas[name], mod)
+            out = [f"{z:.3f} on: {r:.2f}" for z, r in zip(z_on, on)
+                   if not ON_AXIS_BAND[0] <= r <= ON_AXIS_BAND[1]]
+            out += [f"{z:.3f} off: {r:.2f}" for z, r in zip(z_off, off)
+                    if not OFF_AXIS_BAND[0] <= r <= OFF_AXIS_BAND[1]]
+            n_on = sum(" on:" in o for o in out)
+            print(f"| {params.jet_spreading_rate:.3f} | {kappa:.3f} | {name} | "
+                  f"{on.min():.2f}–{on.max():.2f} ({n_on}) | {off.min():.2f}–{off.max():.2f} "
+                  f"({len(out) - n_on}) | {', '.join(out) or '–'} |", flush=True)
 
 
 def as_flown(folder_tracks: dict[str, list[list[fl.DroneTrack]]],

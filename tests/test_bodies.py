@@ -81,8 +81,9 @@ def test_a_handle_that_reads_other_bodies_is_refused(monkeypatch):
         _tumbling(other, 4, seed=4)
         api = locate()
         assert api is not None
-        wrong = api.handle(other.client)
+        wrong, wrong_slot = api.handle(other.client), api.slot(other.client)
         monkeypatch.setattr(bodies.CApi, "handle", lambda self, client: wrong)
+        monkeypatch.setattr(bodies.CApi, "slot", lambda self, client: wrong_slot)
         with pytest.warns(RuntimeWarning, match="differs from PyBullet's"):
             reader = Bodies(mine.client, ids)
         assert not reader.compiled
@@ -161,3 +162,20 @@ def test_without_the_c_api_the_python_calls_run(monkeypatch):
         for row, bid in zip(reader.read(), ids):
             pos, quat = p.getBasePositionAndOrientation(bid, physicsClientId=world.client)
             assert tuple(row[:7]) == (*pos, *quat)
+
+
+@pytest.mark.skipif(not REACHABLE, reason="the C API is reached on Linux with a C compiler")
+def test_a_closed_client_is_refused_as_pybullet_refuses_it():
+    """After the world is closed the handle is freed: neither a read nor an apply reaches
+    it (PyBullet's own calls raise too)."""
+    world = World(physics_hz=240.0)
+    ids = _tumbling(world, 2, seed=6)
+    reader = Bodies(world.client, ids)
+    assert reader.compiled
+    world.close()
+    with pytest.raises(p.error):
+        p.getBasePositionAndOrientation(ids[0], physicsClientId=world.client)
+    with pytest.raises(RuntimeError, match="is not connected"):
+        reader.read()
+    with pytest.raises(RuntimeError, match="is not connected"):
+        reader.apply(np.zeros((2, 3)), np.zeros((2, 3)))

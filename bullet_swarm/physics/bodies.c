@@ -21,12 +21,20 @@ typedef struct {
     void (*add_torque)(Handle command, int body, int link, const double *torque, int flags);
 } Api;
 
-/* Each body's base state into out (n, STATE_SIZE, given by bodies.py): position, quaternion xyzw, linear velocity,
- * angular velocity, world frame: one actual-state request per body (PyBullet makes one for
- * the pose and another for the velocity). Returns -1, or the index of the first body whose
- * request failed (out is then incomplete). */
-long read_states(const Api *api, Handle client, const int *bodies, long n, double *out)
+/* Both calls take the client's slot in pybullet's table of clients with the handle: a client
+ * disconnected since (its slot emptied, the handle freed) is refused, as PyBullet's own calls
+ * refuse it, before anything is submitted to it. */
+
+/* Each body's base state into out (n, STATE_SIZE, given by bodies.py): position, quaternion
+ * xyzw, linear velocity, angular velocity, world frame: one actual-state request per body
+ * (PyBullet makes one for the pose and another for the velocity). Returns -1; -2 if the client
+ * is no longer connected; or the index of the first body whose request failed (out is then
+ * incomplete). */
+long read_states(const Api *api, Handle const *slot, Handle client, const int *bodies, long n,
+                 double *out)
 {
+    if (*slot != client)
+        return -2;
     for (long k = 0; k < n; ++k) {
         Handle status = api->submit(client, api->state_request(client, bodies[k]));
         int body, dof_q, dof_u;
@@ -47,11 +55,13 @@ long read_states(const Api *api, Handle client, const int *bodies, long n, doubl
  * names: one command each, force first. One command carries one entry: the client library
  * of pybullet 3.2.x stores the k-th vector of a command from slot k rather than 3k, so
  * several entries in one command would reach the server overlapped (measured: wrong
- * trajectories). */
-void apply_wrenches(const Api *api, Handle client, const int *bodies, long n,
-                    const double *forces, const double *torques, int flags)
+ * trajectories). Returns 0, or -2 if the client is no longer connected. */
+int apply_wrenches(const Api *api, Handle const *slot, Handle client, const int *bodies, long n,
+                   const double *forces, const double *torques, int flags)
 {
     static const double origin[3] = {0.0, 0.0, 0.0};
+    if (*slot != client)
+        return -2;
     for (long k = 0; k < n; ++k) {
         Handle command = api->force_command(client);
         api->add_force(command, bodies[k], -1, forces + 3 * k, origin, flags);
@@ -60,4 +70,5 @@ void apply_wrenches(const Api *api, Handle client, const int *bodies, long n,
         api->add_torque(command, bodies[k], -1, torques + 3 * k, flags);
         api->submit(client, command);
     }
+    return 0;
 }

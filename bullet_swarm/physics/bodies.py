@@ -95,16 +95,22 @@ class CApi(NamedTuple):
     functions: _Api
     library: ctypes.PyDLL
 
-    def handle(self, client: int) -> int | None:
-        """The handle of PyBullet client ``client`` (None: no such client)."""
+    def slot(self, client: int) -> int | None:
+        """The address of PyBullet client ``client``'s entry in the table (None: out of it)."""
         if not 0 <= client < self.table_length:
             return None
-        return ctypes.c_void_p.from_address(self.table_address + 8 * client).value or None
+        return self.table_address + ctypes.sizeof(ctypes.c_void_p) * client
 
-    def read(self, handle: int, bodies: np.ndarray, out: np.ndarray) -> int:
-        """Fill ``out`` (n, 13) with the states of ``bodies`` (int32); -1, or the index of the
-        first body that could not be read."""
-        return self.library.read_states(ctypes.addressof(self.functions), handle,
+    def handle(self, client: int) -> int | None:
+        """The handle of PyBullet client ``client`` (None: no such client)."""
+        slot = self.slot(client)
+        return None if slot is None else ctypes.c_void_p.from_address(slot).value or None
+
+    def read(self, handle: int, bodies: np.ndarray, out: np.ndarray, slot: int) -> int:
+        """Fill ``out`` (n, 13) with the states of ``bodies`` (int32) of the client whose
+        table entry is at ``slot``; -1, -2 if that entry no longer holds ``handle``, or the
+        index of the first body that could not be read."""
+        return self.library.read_states(ctypes.addressof(self.functions), slot, handle,
                                         address(bodies), len(bodies), address(out))
 
 
@@ -127,10 +133,10 @@ def _build() -> CApi:
                                                    rebuild=rebuild),
                      lambda built: ctypes.PyDLL(str(built)))
     ptr, i64, i32 = ctypes.c_void_p, ctypes.c_long, ctypes.c_int
-    library.read_states.argtypes = [ptr, ptr, ptr, i64, ptr]
+    library.read_states.argtypes = [ptr, ptr, ptr, ptr, i64, ptr]
     library.read_states.restype = i64
-    library.apply_wrenches.argtypes = [ptr, ptr, ptr, i64, ptr, ptr, i32]
-    library.apply_wrenches.restype = None
+    library.apply_wrenches.argtypes = [ptr, ptr, ptr, ptr, i64, ptr, ptr, i32]
+    library.apply_wrenches.restype = i32
     return CApi(base + table, size // ctypes.sizeof(ctypes.c_void_p), functions, library)
 
 
@@ -165,11 +171,16 @@ class Bodies:
         handle = None if api is None else api.handle(client)
         if api is None or handle is None:
             return
+        slot = api.slot(client)
+        assert slot is not None                  # (a handle was found there)
         out = np.empty((self.n, STATE_SIZE))
-        if api.read(handle, self._uids, out) == -1 and np.array_equal(out, self._read_python()):
+        if (api.read(handle, self._uids, out, slot) == -1
+                and np.array_equal(out, self._read_python())):
             self._api = api
-            # the C calls' constant leading arguments: the API table, the client, the bodies
-            self._head = (ctypes.addressof(api.functions), handle, address(self._uids), self.n)
+            # the C calls' constant leading arguments: the API table, the client's entry in
+            # pybullet's table and its handle, the bodies
+            self._head = (ctypes.addressof(api.functions), slot, handle, address(self._uids),
+                          self.n)
             self._read_states = api.library.read_states
             self._apply_wrenches = api.library.apply_wrenches
         else:
@@ -190,9 +201,14 @@ class Bodies:
         out = np.empty((self.n, STATE_SIZE))
         failed = self._read_states(*self._head, address(out))
         if failed != -1:
-            raise RuntimeError(f"PyBullet client {self.client} could not read body "
-                               f"{self.body_ids[failed]}")
+            self._refuse(failed)
         return out
+
+    def _refuse(self, failed: int) -> None:
+        if failed == -2:
+            raise RuntimeError(f"PyBullet client {self.client} is not connected")
+        raise RuntimeError(f"PyBullet client {self.client} could not read body "
+                           f"{self.body_ids[failed]}")
 
     def _read_python(self) -> np.ndarray:
         cid = self.client
@@ -218,5 +234,6 @@ class Bodies:
         if forces_N.shape != (self.n, 3) or torques_Nm.shape != (self.n, 3):
             raise ValueError(f"forces and torques must have shape ({self.n}, 3), got "
                              f"{forces_N.shape} and {torques_Nm.shape}")
-        self._apply_wrenches(*self._head, address(forces_N), address(torques_Nm),
-                             p.LINK_FRAME)
+        if self._apply_wrenches(*self._head, address(forces_N), address(torques_Nm),
+                                p.LINK_FRAME):
+            self._refuse(-2)

@@ -343,7 +343,7 @@ class QuadrotorFleet:
 
     def attitude_xyzw(self) -> np.ndarray:
         """Orientations, (n, 4) quaternions xyzw (PyBullet's order), body → world."""
-        return self._read()[:, 3:7]
+        return self._read()[:, 3:7].copy()
 
     #: The former name of :meth:`attitude_xyzw`.
     attitude_quat = attitude_xyzw
