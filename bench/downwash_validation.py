@@ -29,7 +29,10 @@ particles at the self-similar jet's speed at their angle (params.speed_profile).
 The model as flown (bullet_swarm.validation.replay): every flight replayed, its drones moved
 along their logged tracks, level or tilted as logged, the particle system's force on the lower
 drone at each of its samples, binned as the measurement (``--flown-seeds`` seeds of each; 0
-skips it). It uses the evaluated κ and S: nothing is refitted on it.
+skips it). It uses the evaluated κ and S: nothing is refitted on it. ``--fit-flown`` fits κ
+on the calibration group as flown instead (tilted as logged: the replayed force is linear in
+κ too, so two replays per jet give every κ), for S or, with ``--scan``, each jet of the scan,
+prints every group's ratios against the goals' bands, and stops.
 
 Prints the tables of docs/validation.md and writes its two figures.
 
@@ -376,8 +379,8 @@ def fit_flown(groups: dict[str, list[str]], folder_tracks, folder_samples,
           f"goals: on the axis {ON_AXIS_DZ[0]}–{ON_AXIS_DZ[1]} m within "
           f"{ON_AXIS_BAND[0]}–{ON_AXIS_BAND[1]}, 5–10 cm off it within "
           f"{OFF_AXIS_BAND[0]}–{OFF_AXIS_BAND[1]}")
-    print("| S | κ as flown | group | on the axis: range (bins out) | 5–10 cm: range (bins out) "
-          "| the bins out (Δz centre: ratio) |\n|---:|---:|---|---|---|---|")
+    print("| S | B | κ as flown | group | on the axis: range (bins out) | 5–10 cm: range (bins "
+          "out) | the bins out (Δz centre: ratio) |\n|---:|---:|---:|---|---|---|---|")
     for params in scan:
         model = {}
         for gain in (0.0, 1.0):
@@ -399,7 +402,8 @@ def fit_flown(groups: dict[str, list[str]], folder_tracks, folder_samples,
             out += [f"{z:.3f} off: {r:.2f}" for z, r in zip(z_off, off)
                     if not OFF_AXIS_BAND[0] <= r <= OFF_AXIS_BAND[1]]
             n_on = sum(" on:" in o for o in out)
-            print(f"| {params.jet_spreading_rate:.3f} | {kappa:.3f} | {name} | "
+            print(f"| {params.jet_spreading_rate:.3f} | {params.jet_decay_constant:.2f} | "
+                  f"{kappa:.3f} | {name} | "
                   f"{on.min():.2f}–{on.max():.2f} ({n_on}) | {off.min():.2f}–{off.max():.2f} "
                   f"({len(out) - n_on}) | {', '.join(out) or '–'} |", flush=True)
 
