@@ -148,6 +148,25 @@ def test_the_head_on_priority_makes_3d_orca_step_aside_of_a_stack():
     assert registry.AVOIDANCE.get("orca2d").reference_bias(p, v, on, 0.15) is None
 
 
+def test_a_deeper_yield_acts_on_stacks_closing_vertically_only():
+    # avoidance.yield_depth_m: a stack 1.5 m apart in height, closing vertically, yields
+    # (it does not at the spheres' reach, 0.6 m); the same pair closing horizontally (two
+    # drones crossing at different heights) does not, nor one beyond the depth
+    orca3d = registry.AVOIDANCE.get("orca3d")
+    deep = AvoidanceConfig(method="orca3d", head_on="priority", yield_depth_m=2.0)
+    p = np.array([[1.0, 0.0, 2.6], [1.07, 0.0, 1.1]])
+    vertical = np.array([[0.0, 0.0, -0.05], [0.0, 0.0, 0.05]])
+    level = np.array([[0.05, 0.0, 0.0], [-0.05, 0.0, 0.0]])
+    b = orca3d.reference_bias(p, vertical, deep, 0.15)
+    assert np.all(b[0] == 0.0)
+    np.testing.assert_allclose(b[1, :2], [deep.yield_mps, 0.0], atol=1e-12)
+    shallow = AvoidanceConfig(method="orca3d", head_on="priority")
+    assert not orca3d.reference_bias(p, vertical, shallow, 0.15).any()
+    assert not orca3d.reference_bias(p, level, deep, 0.15).any()
+    far = p + np.array([[0.0, 0.0, 0.0], [0.0, 0.0, -0.6]])      # 2.1 m apart in height
+    assert not orca3d.reference_bias(far, vertical, deep, 0.15).any()
+
+
 def test_the_head_on_prioritys_sidestep_holds_its_direction_and_lasts_until_clear():
     """The two parts of the sidestep that completes (bullet_swarm/method/head_on.py). A stack
     closing vertically, with the horizontal jitter of flight in the closing velocity: the

@@ -188,7 +188,8 @@ class Orca(AvoidanceMethod):
         if view is None:
             view = NeighbourView.of_true_state(positions_m, velocities_mps)
         return head_on.yield_bias(positions_m, velocities_mps, reach, reach, config.yield_mps,
-                                  view, full_m=clear, stacked_only=True)
+                                  view, full_m=clear, stacked_only=True,
+                                  vertical_depth_m=config.yield_depth_m)
 
 
 #: 3D ORCA's head-on priority acts on pairs within this many times r_i + r_j, horizontally

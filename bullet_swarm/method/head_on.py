@@ -41,7 +41,8 @@ LEVEL_CLOSING = 1.0
 
 def yield_bias(positions_m: np.ndarray, velocities_mps: np.ndarray, reach_m: np.ndarray,
                depth_m: np.ndarray, yield_mps: float, view: NeighbourView,
-               full_m: np.ndarray | float = 0.0, stacked_only: bool = False) -> np.ndarray:
+               full_m: np.ndarray | float = 0.0, stacked_only: bool = False,
+               vertical_depth_m: float = 0.0) -> np.ndarray:
     """The yielding drones' sideways reference velocity (n, 3) m/s.
 
     Drones i and j meet head-on when they close on each other ((v_i − v_j)·(p_j − p_i) > 0),
@@ -54,6 +55,9 @@ def yield_bias(positions_m: np.ndarray, velocities_mps: np.ndarray, reach_m: np.
     :data:`LEVEL_CLOSING` times as fast horizontally as vertically, away from the other
     across the closing velocity (to its right of it when they are in line, ±x by index on
     one vertical); else straight away horizontally. The strongest meeting counts.
+    ``vertical_depth_m`` (m, 0: off): a pair closing more vertically than horizontally (a
+    stack approaching along a vertical) meets from this far apart in height, if that is
+    deeper than ``depth_m``.
     ``stacked_only``: only stacks meet, pairs farther apart in height than horizontally, or
     in contact and farther apart in height than :data:`LEVEL_FRACTION` of their horizontal
     distance (a stack the sidestep has tilted). Full strength up to the clearance because the field
@@ -79,9 +83,17 @@ def yield_bias(positions_m: np.ndarray, velocities_mps: np.ndarray, reach_m: np.
     closing = np.einsum("ijk,ijk->ij", w, y)                   # m²/s: > 0 closing
     held = ((dist <= (1.0 + CONTACT_MARGIN) * full_ij) & (rho < full_ij)
             & (closing > -PARTING_FRACTION * yield_mps * dist))
+    depth = depth_m
+    if vertical_depth_m > 0.0:
+        # a pair closing more vertically than horizontally meets from vertical_depth_m apart
+        # (the others' entries an agent does not know are not finite: not compared)
+        with np.errstate(invalid="ignore", over="ignore"):
+            closes_vertically = (w[..., 2] ** 2
+                                 > LEVEL_CLOSING ** 2 * (w[..., 0] ** 2 + w[..., 1] ** 2))
+        depth = np.where(closes_vertically, np.maximum(depth_m, vertical_depth_m), depth_m)
     meets = (view.known & (np.arange(n)[:, None] > np.arange(n)[None, :])
              & ((closing > 0.0) | held) & (rho < reach_m)
-             & (np.abs(y[..., 2]) < depth_m))
+             & (np.abs(y[..., 2]) < depth))
     stacked = np.abs(y[..., 2]) > rho
     tilted = held & (np.abs(y[..., 2]) > LEVEL_FRACTION * rho)  # a stack the sidestep tilted
     if stacked_only:
