@@ -443,12 +443,14 @@ def test_sigterm_to_the_process_group_during_a_parallel_rerender(point_mass_run,
     """What ``timeout`` and SLURM do: SIGTERM to every process of the group. The re-render
     stops (143, one line), leaves no MP4 (not even an empty one) and no segment, and no job
     or ffmpeg outlives it (the ffmpegs run in sessions of their own: the signal does not
-    reach them)."""
+    reach them). The frames are large (1280×800, 240 fps: two jobs of ~3 s each) so that
+    both jobs are still drawing when the test looks for them; at 640×400 a job could finish
+    before the other's encoder was seen."""
     out, _ = point_mass_run
     before = sorted(out.iterdir())
     with open(tmp_path / "err", "w") as err:
         cli = subprocess.Popen([sys.executable, "-m", "bullet_swarm.render", str(out),
-                                "--fps", "240", "--size", "640x400", "--jobs", "2",
+                                "--fps", "240", "--size", "1280x800", "--jobs", "2",
                                 "--quiet"], cwd=tmp_path, stdout=subprocess.DEVNULL,
                                stderr=err, start_new_session=True)
     try:
