@@ -496,7 +496,8 @@ class AvoidanceConfig(Section):
                               "v_r, whose pull back onto the curve it must overcome)",
                               lo=0.0, hi=10.0)
     yield_depth_m: float = option(0.0, "head_on 'priority' with 'orca3d': how far apart in "
-                                  "height a stack closing vertically starts its sidestep, m "
+                                  "height a stack closing vertically, within r_i + r_j "
+                                  "horizontally, starts its sidestep, m "
                                   "(0: twice r_i + r_j, the spheres' reach, as every other "
                                   "meeting)", lo=0.0, hi=10.0)
     wake: WakeConfig = field(default_factory=lambda: WakeConfig(), metadata={

@@ -151,7 +151,8 @@ def test_the_head_on_priority_makes_3d_orca_step_aside_of_a_stack():
 def test_a_deeper_yield_acts_on_stacks_closing_vertically_only():
     # avoidance.yield_depth_m: a stack 1.5 m apart in height, closing vertically, yields
     # (it does not at the spheres' reach, 0.6 m); the same pair closing horizontally (two
-    # drones crossing at different heights) does not, nor one beyond the depth
+    # drones crossing at different heights) does not, nor one beyond the depth, nor one
+    # beyond the bodies' clearance (2 x 0.15 m) horizontally
     orca3d = registry.AVOIDANCE.get("orca3d")
     deep = AvoidanceConfig(method="orca3d", head_on="priority", yield_depth_m=2.0)
     p = np.array([[1.0, 0.0, 2.6], [1.07, 0.0, 1.1]])
@@ -165,6 +166,8 @@ def test_a_deeper_yield_acts_on_stacks_closing_vertically_only():
     assert not orca3d.reference_bias(p, level, deep, 0.15).any()
     far = p + np.array([[0.0, 0.0, 0.0], [0.0, 0.0, -0.6]])      # 2.1 m apart in height
     assert not orca3d.reference_bias(far, vertical, deep, 0.15).any()
+    aside = p + np.array([[0.0, 0.0, 0.0], [0.33, 0.0, 0.0]])    # 0.4 m apart horizontally
+    assert not orca3d.reference_bias(aside, vertical, deep, 0.15).any()
 
 
 def test_the_head_on_prioritys_sidestep_holds_its_direction_and_lasts_until_clear():

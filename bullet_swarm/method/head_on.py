@@ -55,9 +55,11 @@ def yield_bias(positions_m: np.ndarray, velocities_mps: np.ndarray, reach_m: np.
     :data:`LEVEL_CLOSING` times as fast horizontally as vertically, away from the other
     across the closing velocity (to its right of it when they are in line, ±x by index on
     one vertical); else straight away horizontally. The strongest meeting counts.
-    ``vertical_depth_m`` (m, 0: off): a pair closing more vertically than horizontally (a
-    stack approaching along a vertical) meets from this far apart in height, if that is
-    deeper than ``depth_m``.
+    ``vertical_depth_m`` (m, 0: off): a pair closing more vertically than horizontally and
+    closer than ``full_m`` horizontally (a stack approaching along one vertical) meets from
+    this far apart in height, if that is deeper than ``depth_m``; a pair farther apart
+    horizontally keeps ``depth_m`` (its sidestep, begun early, held the yielding drone
+    beside the curve past 10 s on paper_physics_4).
     ``stacked_only``: only stacks meet, pairs farther apart in height than horizontally, or
     in contact and farther apart in height than :data:`LEVEL_FRACTION` of their horizontal
     distance (a stack the sidestep has tilted). Full strength up to the clearance because the field
@@ -85,11 +87,12 @@ def yield_bias(positions_m: np.ndarray, velocities_mps: np.ndarray, reach_m: np.
             & (closing > -PARTING_FRACTION * yield_mps * dist))
     depth = depth_m
     if vertical_depth_m > 0.0:
-        # a pair closing more vertically than horizontally meets from vertical_depth_m apart
+        # a stack closing vertically within the clearance meets from vertical_depth_m apart
         # (the others' entries an agent does not know are not finite: not compared)
         with np.errstate(invalid="ignore", over="ignore"):
-            closes_vertically = (w[..., 2] ** 2
-                                 > LEVEL_CLOSING ** 2 * (w[..., 0] ** 2 + w[..., 1] ** 2))
+            closes_vertically = ((w[..., 2] ** 2
+                                  > LEVEL_CLOSING ** 2 * (w[..., 0] ** 2 + w[..., 1] ** 2))
+                                 & (rho < full_ij))
         depth = np.where(closes_vertically, np.maximum(depth_m, vertical_depth_m), depth_m)
     meets = (view.known & (np.arange(n)[:, None] > np.arange(n)[None, :])
              & ((closing > 0.0) | held) & (rho < reach_m)
