@@ -177,7 +177,9 @@ class Orca(AvoidanceMethod):
         onto the curve holds them there (a stack on the paper's vertical, downwash_pair,
         stood still from 10 s to the run's end). Level meetings are left to the right-hand
         rule (§8.1): yielding in them too, the followers of crossing_16's queues stepped
-        aside and stacked more. 2D ORCA has none (no stacks)."""
+        aside and stacked more. ``avoidance.yield_depth_m`` > 0: a stack closing vertically
+        within r_i + r_j of one vertical meets from that far apart in height (the deeper
+        start for a vertical approach, §3.6). 2D ORCA has none (no stacks)."""
         if self.dims != 3 or config.head_on != "priority":
             return None
         n = len(positions_m)
