@@ -381,6 +381,8 @@ def fit_flown(groups: dict[str, list[str]], folder_tracks, folder_samples,
           f"{OFF_AXIS_BAND[0]}–{OFF_AXIS_BAND[1]}")
     print("| S | B | κ as flown | group | on the axis: range (bins out) | 5–10 cm: range (bins "
           "out) | the bins out (Δz centre: ratio) |\n|---:|---:|---:|---|---|---|---|")
+    meas = {name: fl.bin_forces([s for f in folders for s in folder_samples[f]],
+                                DZ_EDGES, DXY_EDGES) for name, folders in groups.items()}
     for params in scan:
         model = {}
         for gain in (0.0, 1.0):
@@ -390,8 +392,6 @@ def fit_flown(groups: dict[str, list[str]], folder_tracks, folder_samples,
                                                 for s in mean_over_seeds(flown, f)],
                                                DZ_EDGES, DXY_EDGES)
                            for name, folders in groups.items()}
-        meas = {name: fl.bin_forces([s for f in folders for s in folder_samples[f]],
-                                    DZ_EDGES, DXY_EDGES) for name, folders in groups.items()}
         kappa = fit_gain(meas[cal_name], model[0.0][cal_name], model[1.0][cal_name])
         for name in groups:
             zero, one = model[0.0][name], model[1.0][name]

@@ -106,13 +106,6 @@ class CApi(NamedTuple):
         slot = self.slot(client)
         return None if slot is None else ctypes.c_void_p.from_address(slot).value or None
 
-    def read(self, handle: int, bodies: np.ndarray, out: np.ndarray, slot: int) -> int:
-        """Fill ``out`` (n, 13) with the states of ``bodies`` (int32) of the client whose
-        table entry is at ``slot``; -1, -2 if that entry no longer holds ``handle``, or the
-        index of the first body that could not be read."""
-        return self.library.read_states(ctypes.addressof(self.functions), slot, handle,
-                                        address(bodies), len(bodies), address(out))
-
 
 def _build() -> CApi:
     """Locate the API (see the module docstring) and build bodies.c; RuntimeError or OSError
@@ -168,21 +161,20 @@ class Bodies:
         if not (compiled and self.n):
             return
         api = locate()
-        handle = None if api is None else api.handle(client)
-        if api is None or handle is None:
+        slot = None if api is None else api.slot(client)
+        handle = None if api is None or slot is None else api.handle(client)
+        if api is None or slot is None or handle is None:
             return
-        slot = api.slot(client)
-        assert slot is not None                  # (a handle was found there)
+        # the C calls' constant leading arguments: the API table, the client's entry in
+        # pybullet's table and its handle, the bodies
+        self._head = (ctypes.addressof(api.functions), slot, handle, address(self._uids),
+                      self.n)
+        self._read_states = api.library.read_states
+        self._apply_wrenches = api.library.apply_wrenches
         out = np.empty((self.n, STATE_SIZE))
-        if (api.read(handle, self._uids, out, slot) == -1
+        if (self._read_states(*self._head, address(out)) == -1
                 and np.array_equal(out, self._read_python())):
             self._api = api
-            # the C calls' constant leading arguments: the API table, the client's entry in
-            # pybullet's table and its handle, the bodies
-            self._head = (ctypes.addressof(api.functions), slot, handle, address(self._uids),
-                          self.n)
-            self._read_states = api.library.read_states
-            self._apply_wrenches = api.library.apply_wrenches
         else:
             warnings.warn(f"PyBullet client {client}: the C API's reading of its bodies "
                           "differs from PyBullet's; using the per-body Python calls",
